@@ -1,0 +1,265 @@
+"""Grasp rectangles in the Jacquard convention, and their 3D parallel-jaw poses.
+
+A Jacquard grasp is ``(x, y, theta, opening, jaw)`` in pixels:
+
+* ``(x, y)``: rectangle centre, ``x`` column, ``y`` row (y points down);
+* ``theta``: degrees; the closing direction in pixels is ``(cos θ, sin θ)``, so positive θ turns
+  clockwise on screen. A grasp is symmetric under θ → θ + 180°;
+* ``opening``: rectangle length along the closing direction (jaw travel);
+* ``jaw``: rectangle height, the size of a jaw, perpendicular to the closing direction.
+
+GG-CNN and GR-ConvNet negate θ when they load Jacquard (they measure angles counter-clockwise);
+jacquard never does: what is read is what is stored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from jacquard.camera import Camera
+
+
+def normalize_angle(theta_deg: float) -> float:
+    """Angle of a symmetric grasp in (-90, 90]."""
+    a = math.fmod(theta_deg, 180.0)
+    if a <= -90.0:
+        a += 180.0
+    elif a > 90.0:
+        a -= 180.0
+    return a
+
+
+def angle_difference(a_deg: float, b_deg: float) -> float:
+    """Smallest difference between two grasp angles modulo 180°, in [0, 90]."""
+    d = abs(math.fmod(a_deg - b_deg, 180.0))
+    return min(d, 180.0 - d)
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One grasp rectangle in pixels (see the module docstring for the convention)."""
+
+    x: float
+    y: float
+    theta: float
+    opening: float
+    jaw: float
+
+    # --- geometry --------------------------------------------------------------------------------
+    @property
+    def center(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+    @property
+    def closing_direction(self) -> np.ndarray:
+        t = math.radians(self.theta)
+        return np.array([math.cos(t), math.sin(t)])
+
+    @property
+    def jaw_direction(self) -> np.ndarray:
+        """Unit vector along the jaws (rectangle height), 90° clockwise on screen from closing."""
+        t = math.radians(self.theta)
+        return np.array([-math.sin(t), math.cos(t)])
+
+    def corners(self) -> np.ndarray:
+        """(4, 2) corners in order: the two corners of the first jaw, then those of the second.
+
+        Edges 0→1 and 2→3 are the jaws (length ``jaw``); edges 1→2 and 3→0 run along the closing
+        direction (length ``opening``).
+        """
+        c = self.center
+        d = self.closing_direction * self.opening / 2.0
+        p = self.jaw_direction * self.jaw / 2.0
+        return np.array([c - d - p, c - d + p, c + d + p, c + d - p])
+
+    def jaw_segments(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two jaw sides as (2, 2) segments, for drawing."""
+        k = self.corners()
+        return k[[0, 1]], k[[2, 3]]
+
+    def polygon(self):
+        """The rectangle as a shapely Polygon."""
+        from shapely.geometry import Polygon
+
+        return Polygon(self.corners())
+
+    @property
+    def area(self) -> float:
+        return self.opening * self.jaw
+
+    # --- transforms (for augmentation) -----------------------------------------------------------
+    def normalized(self) -> Grasp:
+        return replace(self, theta=normalize_angle(self.theta))
+
+    def translated(self, dx: float, dy: float) -> Grasp:
+        return replace(self, x=self.x + dx, y=self.y + dy)
+
+    def rotated(self, angle_deg: float, center: tuple[float, float] = (0.0, 0.0)) -> Grasp:
+        """Rotate about ``center`` by ``angle_deg``, positive clockwise on screen (as θ)."""
+        a = math.radians(angle_deg)
+        ca, sa = math.cos(a), math.sin(a)
+        dx, dy = self.x - center[0], self.y - center[1]
+        return replace(
+            self,
+            x=center[0] + ca * dx - sa * dy,
+            y=center[1] + sa * dx + ca * dy,
+            theta=self.theta + angle_deg,
+        )
+
+    def scaled(self, factor: float, center: tuple[float, float] = (0.0, 0.0)) -> Grasp:
+        """Uniform scale about ``center`` (for example ``output_size / 1024`` about the origin)."""
+        return Grasp(
+            center[0] + (self.x - center[0]) * factor,
+            center[1] + (self.y - center[1]) * factor,
+            self.theta,
+            self.opening * factor,
+            self.jaw * factor,
+        )
+
+    def flipped_horizontal(self, width: int) -> Grasp:
+        """Mirror left-right in an image ``width`` pixels wide (pixel centres at integers)."""
+        return replace(self, x=(width - 1) - self.x, theta=normalize_angle(180.0 - self.theta))
+
+    def flipped_vertical(self, height: int) -> Grasp:
+        return replace(self, y=(height - 1) - self.y, theta=normalize_angle(-self.theta))
+
+    def as_tuple(self) -> tuple[float, float, float, float, float]:
+        return (self.x, self.y, self.theta, self.opening, self.jaw)
+
+    # --- 3D --------------------------------------------------------------------------------------
+    def to_3d(self, camera: Camera, depth: np.ndarray, window: int | None = None) -> GraspPose:
+        """The parallel-jaw pose of this rectangle on the surface seen in ``depth``.
+
+        The centre is the surface point under the rectangle centre; the approach is the inward
+        surface normal there (fitted to the valid depth in a small window); the closing axis and
+        both widths come from the rectangle's ends mapped onto the plane through the centre
+        perpendicular to the approach.
+        """
+        window = window if window is not None else max(1, round(camera.width / 512))
+        z, normal = surface_at(camera, depth, self.x, self.y, window)
+        centre = camera.unproject(self.center, z)
+        approach = -normal
+
+        def on_grip_plane(uv: np.ndarray) -> np.ndarray:
+            ray = camera.rays(uv) @ camera.rotation.T  # world direction with camera-z 1
+            origin = camera.position
+            denom = ray @ approach
+            if abs(denom) < 1e-9:
+                raise ValueError("grasp plane is parallel to a camera ray")
+            t = ((centre - origin) @ approach) / denom
+            return origin + t * ray
+
+        d = self.closing_direction
+        p = self.jaw_direction
+        half_o = max(self.opening / 2.0, 0.5)
+        a, b = on_grip_plane(self.center - d * half_o), on_grip_plane(self.center + d * half_o)
+        closing = (b - a) / np.linalg.norm(b - a)
+        opening_m = float(np.linalg.norm(b - a)) * self.opening / (2 * half_o)
+        half_j = max(self.jaw / 2.0, 0.5)
+        c1, c2 = on_grip_plane(self.center - p * half_j), on_grip_plane(self.center + p * half_j)
+        jaw_m = float(np.linalg.norm(c2 - c1)) * self.jaw / (2 * half_j)
+        return GraspPose(centre, approach, closing, opening_m, jaw_m)
+
+
+@dataclass(frozen=True)
+class GraspPose:
+    """A parallel-jaw grasp in world coordinates (metres).
+
+    ``approach`` points from the gripper into the surface (the inward surface normal);
+    ``closing`` is the unit axis along which the jaws close, orthogonal to ``approach``.
+    """
+
+    center: np.ndarray
+    approach: np.ndarray
+    closing: np.ndarray
+    opening: float
+    jaw: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", np.asarray(self.center, dtype=float))
+        a = np.asarray(self.approach, dtype=float)
+        a = a / np.linalg.norm(a)
+        c = np.asarray(self.closing, dtype=float)
+        c = c - (c @ a) * a
+        object.__setattr__(self, "approach", a)
+        object.__setattr__(self, "closing", c / np.linalg.norm(c))
+
+    @property
+    def jaw_axis(self) -> np.ndarray:
+        return np.cross(self.approach, self.closing)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Gripper frame in world: columns = closing (x), jaw axis (y), approach (z)."""
+        return np.stack([self.closing, self.jaw_axis, self.approach], axis=1)
+
+    def to_image(self, camera: Camera) -> Grasp:
+        """The rectangle this pose projects to (inverse of :meth:`Grasp.to_3d`)."""
+        uv_c, _ = camera.project(self.center)
+        o = self.closing * max(self.opening / 2.0, 1e-4)
+        ua, _ = camera.project(self.center - o)
+        ub, _ = camera.project(self.center + o)
+        dv = ub - ua
+        theta = math.degrees(math.atan2(dv[1], dv[0]))
+        opening_px = float(np.linalg.norm(dv)) * self.opening / (2 * max(self.opening / 2.0, 1e-4))
+        j = self.jaw_axis * max(self.jaw / 2.0, 1e-4)
+        u1, _ = camera.project(self.center - j)
+        u2, _ = camera.project(self.center + j)
+        jaw_px = float(np.linalg.norm(u2 - u1)) * self.jaw / (2 * max(self.jaw / 2.0, 1e-4))
+        return Grasp(float(uv_c[0]), float(uv_c[1]), theta, opening_px, jaw_px)
+
+    def to_dict(self) -> dict:
+        return {
+            "center": self.center.tolist(),
+            "approach": self.approach.tolist(),
+            "closing": self.closing.tolist(),
+            "opening": self.opening,
+            "jaw": self.jaw,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GraspPose:
+        return cls(np.array(d["center"]), np.array(d["approach"]), np.array(d["closing"]),
+                   d["opening"], d["jaw"])
+
+
+def surface_at(
+    camera: Camera, depth: np.ndarray, x: float, y: float, window: int = 2
+) -> tuple[float, np.ndarray]:
+    """Depth at pixel (x, y) and the unit world normal there, facing the camera.
+
+    The normal is the least-squares plane through the valid back-projected pixels of a
+    ``(2·window+1)²`` neighbourhood whose depth is close to the centre's (so that a rectangle
+    centre beside an edge does not mix the object with the table).
+    """
+    h, w = depth.shape
+    if not (0 <= x <= w - 1 and 0 <= y <= h - 1):
+        raise ValueError(f"pixel ({x:.1f}, {y:.1f}) is outside the {w}×{h} image")
+    u0, v0 = round(x), round(y)
+    lo_u, hi_u = max(0, u0 - window), min(w, u0 + window + 1)
+    lo_v, hi_v = max(0, v0 - window), min(h, v0 + window + 1)
+    patch = np.asarray(depth[lo_v:hi_v, lo_u:hi_u], dtype=float)
+    valid = np.isfinite(patch) & (patch > 0)
+    if not valid.any():
+        raise ValueError(f"no valid depth near pixel ({x:.1f}, {y:.1f})")
+    z = float(depth[v0, u0]) if valid[v0 - lo_v, u0 - lo_u] else float(np.median(patch[valid]))
+    # Keep neighbours on the same surface: within a few pixel footprints of the centre depth.
+    tol = max(0.004, 4 * window * z / camera.intrinsics.fx)
+    keep = valid & (np.abs(patch - z) < tol)
+    vv, uu = np.mgrid[lo_v:hi_v, lo_u:hi_u]
+    pts = camera.unproject(np.stack([uu[keep], vv[keep]], axis=-1).astype(float), patch[keep])
+    view = camera.position - camera.unproject(np.array([x, y]), z)
+    view /= np.linalg.norm(view)
+    if len(pts) < 3:
+        return z, view
+    centred = pts - pts.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if s[1] < 1e-12:  # collinear points: no plane
+        return z, view
+    n = vt[-1]
+    if n @ view < 0:
+        n = -n
+    return z, n / np.linalg.norm(n)

@@ -1,0 +1,105 @@
+"""Image and text file I/O shared by the dataset formats: validated reads, atomic writes."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from jacquard.errors import DataError
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+
+    A killed process leaves at worst a hidden ``.tmp`` file, never a half-written ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    # newline="" keeps the line endings exactly as given (Jacquard uses CRLF).
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(text)
+
+
+def _require(path: Path) -> None:
+    if not path.is_file():
+        raise DataError(path, "file is missing")
+
+
+def read_png(path: str | Path, channels: int) -> np.ndarray:
+    """8-bit PNG as (H, W, 3) for ``channels=3`` or (H, W) for ``channels=1``."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    _require(path)
+    try:
+        with Image.open(path) as im:
+            im.load()
+            mode = im.mode
+            if channels == 3:
+                if mode not in ("RGB", "RGBA", "P"):
+                    raise DataError(path, f"expected an RGB image, got mode {mode}")
+                arr = np.asarray(im.convert("RGB"))
+            else:
+                if mode not in ("L", "1", "P", "I", "I;16"):
+                    raise DataError(path, f"expected a single-channel image, got mode {mode}")
+                arr = np.asarray(im.convert("L") if mode in ("1", "P") else im)
+    except (UnidentifiedImageError, OSError, SyntaxError) as e:
+        raise DataError(path, f"cannot read image ({e})") from None
+    return arr
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"PNG images are written as uint8, got {image.dtype}")
+    with atomic_path(path) as tmp:
+        # Level 3 is 2.5× faster than the default 6 for a few percent larger files.
+        Image.fromarray(image).save(tmp, format="PNG", compress_level=3)
+
+
+def read_float_tiff(path: str | Path) -> np.ndarray:
+    """A single-channel float32 TIFF (Jacquard depth), any compression tifffile can decode."""
+    import tifffile
+
+    path = Path(path)
+    _require(path)
+    try:
+        arr = tifffile.imread(path)
+    except Exception as e:  # tifffile raises many types for corrupt files
+        raise DataError(path, f"cannot read TIFF ({type(e).__name__}: {e})") from None
+    if arr.dtype != np.float32:
+        raise DataError(path, f"expected float32 depth, got {arr.dtype}")
+    if arr.ndim != 2:
+        raise DataError(path, f"expected a single-channel image, got shape {arr.shape}")
+    return arr
+
+
+def write_float_tiff(path: str | Path, image: np.ndarray) -> None:
+    """float32 TIFF with deflate compression: readable by tifffile, imageio and Pillow with no extra codec."""
+    import tifffile
+
+    image = np.asarray(image)
+    if image.dtype != np.float32:
+        raise ValueError(f"depth images are written as float32, got {image.dtype}")
+    with atomic_path(path) as tmp:
+        tifffile.imwrite(tmp, image, compression="zlib", photometric="minisblack")

@@ -1,0 +1,34 @@
+"""The object as the rest of the pipeline sees it: normalised geometry, collision hulls, mass."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PreparedObject:
+    """A normalised, simulation-ready object.
+
+    All geometry is in the object's own frame, in metres, already rescaled. ``hulls`` are convex
+    pieces (vertex arrays) used for collision; ``mesh_vertices``/``mesh_faces`` are the visual
+    surface used for ray casting and rendering. ``com`` and ``inertia`` (3×3, about the centre of
+    mass, object axes) come from the visual mesh (or the hulls when the mesh is not watertight).
+    """
+
+    name: str
+    source: str
+    mesh_vertices: np.ndarray
+    mesh_faces: np.ndarray
+    hulls: list[np.ndarray]
+    scale: float
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    hull_hash: str
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def extents(self) -> np.ndarray:
+        return self.mesh_vertices.max(axis=0) - self.mesh_vertices.min(axis=0)

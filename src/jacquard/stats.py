@@ -1,0 +1,108 @@
+"""Dataset statistics: what ``jacquard stats`` prints, as one plain dict."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from jacquard.camera import Camera, jacquard_camera
+from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene
+
+NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
+OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
+OPENING_BINS_CM = (0, 2, 4, 6, 8, 10, 12, 15, 20, np.inf)
+
+
+def dataset_camera(root: Path, width: int) -> Camera:
+    """The camera of a dataset: from its ``dataset.json`` card when it has one, else Jacquard's."""
+    card = root / "dataset.json"
+    if card.is_file():
+        info = json.loads(card.read_text(encoding="utf-8"))
+        if "camera" in info:
+            cam = Camera.from_dict(info["camera"])
+            return cam if cam.width == width else cam.with_resolution(width)
+    return jacquard_camera(width)
+
+
+def _histogram(values: list[float], edges: tuple[float, ...], unit: str) -> dict[str, int]:
+    counts, _ = np.histogram(np.asarray(values, dtype=float), bins=np.asarray(edges, dtype=float))
+    labels = [f"{lo:g}-{hi:g} {unit}" if np.isfinite(hi) else f">={lo:g} {unit}"
+              for lo, hi in itertools.pairwise(edges)]
+    return dict(zip(labels, (int(c) for c in counts), strict=True))
+
+
+def _depth_at(depth: np.ndarray, x: float, y: float) -> float:
+    h, w = depth.shape
+    return float(depth[min(max(round(y), 0), h - 1), min(max(round(x), 0), w - 1)])
+
+
+def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
+    """Per-scene figures; depth-based ones only when the scene has the files."""
+    grasps = scene.grasps if scene.has("grasps") else []
+    groups = scene.grasp_groups if grasps else []
+    out: dict = {"grasps": len(grasps), "positions": len(groups), "jaws_cm": [], "openings_px": [],
+                 "openings_cm": [], "variants": [len(g.jaws) for g in groups]}
+    out["openings_px"] = [g.opening for g in groups]
+    if scene.has("perfect_depth"):
+        depth = scene.perfect_depth
+        out["perfect_depth_range"] = (float(depth.min()), float(depth.max()))
+        if camera is not None and grasps:
+            f = camera.intrinsics.fx
+            for g in groups:
+                z = _depth_at(depth, g.x, g.y)
+                out["openings_cm"].append(g.opening * z / f * 100)
+                out["jaws_cm"].extend(j * z / f * 100 for j in g.jaws)
+    if scene.has("stereo_depth"):
+        stereo = scene.stereo_depth
+        invalid = stereo == STEREO_INVALID
+        out["stereo_invalid_fraction"] = float(invalid.mean())
+        valid = stereo[~invalid]
+        if valid.size:
+            out["stereo_depth_range"] = (float(valid.min()), float(valid.max()))
+    return out
+
+
+def dataset_stats(root: str | Path) -> dict:
+    """Counts and distributions over a whole Jacquard root (real or generated)."""
+    root = Path(root)
+    ds = JacquardDataset(root)
+    objects = ds.objects()
+    per_scene = []
+    camera: Camera | None = None
+    for scene in ds.scenes():
+        if camera is None and scene.has("perfect_depth"):
+            camera = dataset_camera(root, scene.perfect_depth.shape[1])
+        per_scene.append(scene_stats(scene, camera))
+
+    def gather(key: str) -> list:
+        return [v for s in per_scene for v in s[key]]
+
+    def span(key: str) -> list[float] | None:
+        ranges = [s[key] for s in per_scene if key in s]
+        return [min(r[0] for r in ranges), max(r[1] for r in ranges)] if ranges else None
+
+    jaw_classes = Counter(
+        min(NOMINAL_JAWS_CM, key=lambda n, v=v: abs(n - v)) for v in gather("jaws_cm")
+    )
+    positions = [s["positions"] for s in per_scene]
+    invalid = [s["stereo_invalid_fraction"] for s in per_scene if "stereo_invalid_fraction" in s]
+    return {
+        "root": str(root),
+        "objects": len(objects),
+        "scenes": len(per_scene),
+        "grasps": sum(s["grasps"] for s in per_scene),
+        "positions": sum(positions),
+        "positions_per_scene_median": float(np.median(positions)) if positions else 0.0,
+        "variants_per_position_mean": float(np.mean(gather("variants"))) if gather("variants") else 0.0,
+        "jaw_size_histogram_cm": {f"{n:g} cm": jaw_classes.get(n, 0) for n in NOMINAL_JAWS_CM},
+        "opening_histogram_px": _histogram(gather("openings_px"), OPENING_BINS_PX, "px"),
+        "opening_histogram_cm": _histogram(gather("openings_cm"), OPENING_BINS_CM, "cm"),
+        "perfect_depth_range_m": span("perfect_depth_range"),
+        "stereo_depth_range_m": span("stereo_depth_range"),
+        "stereo_invalid_fraction_mean": float(np.mean(invalid)) if invalid else None,
+        "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
+    }

@@ -1,0 +1,133 @@
+"""Pictures of scenes: grasp rectangles drawn on the RGB image beside depth and mask panels."""
+
+from __future__ import annotations
+
+import colorsys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from jacquard.errors import DataError
+from jacquard.formats.jacquard import STEREO_INVALID, JacquardScene, group_grasps, open_scene
+from jacquard.grasp import Grasp
+
+# Anchor colours of a perceptually ordered dark-blue → yellow map (viridis' published endpoints).
+_DEPTH_ANCHORS = np.array(
+    [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float
+)
+_INVALID_COLOUR = (0, 0, 0)
+
+
+def colorize(values: np.ndarray, valid: np.ndarray | None = None, lo: float | None = None,
+             hi: float | None = None) -> np.ndarray:
+    """Map a float image to RGB uint8 (near = yellow, far = blue); invalid pixels black."""
+    values = np.asarray(values, dtype=float)
+    valid = np.isfinite(values) if valid is None else valid & np.isfinite(values)
+    if not valid.any():
+        return np.zeros((*values.shape, 3), np.uint8)
+    lo = float(np.percentile(values[valid], 0.5)) if lo is None else lo
+    hi = float(np.percentile(values[valid], 99.5)) if hi is None else hi
+    t = np.clip((hi - values) / max(hi - lo, 1e-9), 0, 1)  # near → 1
+    pos = t * (len(_DEPTH_ANCHORS) - 1)
+    i = np.clip(np.floor(pos).astype(int), 0, len(_DEPTH_ANCHORS) - 2)
+    frac = (pos - i)[..., None]
+    rgb = _DEPTH_ANCHORS[i] * (1 - frac) + _DEPTH_ANCHORS[i + 1] * frac
+    rgb[~valid] = _INVALID_COLOUR
+    return rgb.astype(np.uint8)
+
+
+def grasp_colour(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """A bright colour for the opening sides and a darker one for the jaw sides (as in the paper)."""
+    h = (index * 0.618033988749895) % 1.0
+    bright = tuple(int(255 * c) for c in colorsys.hsv_to_rgb(h, 0.85, 1.0))
+    dark = tuple(int(255 * c) for c in colorsys.hsv_to_rgb(h, 1.0, 0.45))
+    return bright, dark  # type: ignore[return-value]
+
+
+def draw_grasps(image: np.ndarray, grasps: Sequence[Grasp], width: int | None = None) -> np.ndarray:
+    """Draw rectangles on a copy of ``image``: thin bright opening sides, thick dark jaw sides."""
+    im = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
+    draw = ImageDraw.Draw(im)
+    lw = width or max(1, round(im.width / 400))
+    for i, g in enumerate(grasps):
+        bright, dark = grasp_colour(i)
+        c = [tuple(p) for p in g.corners().tolist()]
+        draw.line([c[1], c[2]], fill=bright, width=lw)
+        draw.line([c[3], c[0]], fill=bright, width=lw)
+        draw.line([c[0], c[1]], fill=dark, width=2 * lw)
+        draw.line([c[2], c[3]], fill=dark, width=2 * lw)
+    return np.asarray(im)
+
+
+def _label(panel: Image.Image, text: str) -> Image.Image:
+    draw = ImageDraw.Draw(panel)
+    draw.rectangle([0, 0, 8 + 7 * len(text), 16], fill=(0, 0, 0))
+    draw.text((4, 2), text, fill=(255, 255, 255))
+    return panel
+
+
+def _panel(image: np.ndarray | None, size: int, text: str) -> Image.Image:
+    if image is None:
+        p = Image.new("RGB", (size, size), (90, 90, 90))
+        return _label(p, f"{text}: missing")
+    p = Image.fromarray(image).convert("RGB").resize((size, size), Image.Resampling.BILINEAR)
+    return _label(p, text)
+
+
+def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) -> Image.Image:
+    """One row: RGB + grasps | perfect depth | stereo depth | mask (missing parts greyed)."""
+    depth = scene.perfect_depth if scene.has("perfect_depth") else None
+    grasps = scene.grasps if scene.has("grasps") else []
+    if not all_jaws:
+        grasps = [grp.grasps()[0] for grp in group_grasps(grasps)]  # the 2 cm row of each position
+    if scene.has("rgb"):
+        base, base_name = scene.rgb, "RGB"
+    elif depth is not None:
+        base, base_name = colorize(depth), "perfect depth"
+    else:
+        base, base_name = None, "RGB"
+    lo = hi = None
+    if depth is not None:
+        lo, hi = float(depth.min()), float(depth.max())
+    panels = [
+        _panel(draw_grasps(base, grasps) if base is not None else None, size,
+               f"{scene.name}  {base_name} + {len(grasps)} grasps"),
+        _panel(colorize(depth, lo=lo, hi=hi) if depth is not None else None, size, "perfect depth"),
+    ]
+    if scene.has("stereo_depth"):
+        stereo = scene.stereo_depth
+        panels.append(_panel(colorize(stereo, stereo != STEREO_INVALID, lo, hi), size,
+                             "stereo depth (black: invalid)"))
+    else:
+        panels.append(_panel(None, size, "stereo depth"))
+    mask = (scene.mask.astype(np.uint8) * 255) if scene.has("mask") else None
+    panels.append(_panel(mask, size, "mask"))
+    row = Image.new("RGB", (size * len(panels), size))
+    for i, p in enumerate(panels):
+        row.paste(p, (i * size, 0))
+    return row
+
+
+def show(path: str | Path, out: str | Path, size: int = 512, all_jaws: bool = False) -> Path:
+    """Draw a scene (given by its prefix or a file) or every scene of an object folder to ``out``."""
+    path = Path(path)
+    if path.is_dir():
+        from jacquard.formats.jacquard import JacquardDataset
+
+        scenes = list(JacquardDataset(path.parent).scenes(path.name))
+        if not scenes:
+            raise DataError(path, "no Jacquard scenes in this folder")
+    else:
+        scenes = [open_scene(path)]
+    rows = [scene_panels(s, size, all_jaws) for s in scenes]
+    sheet = Image.new("RGB", (rows[0].width, sum(r.height for r in rows)))
+    y = 0
+    for r in rows:
+        sheet.paste(r, (0, y))
+        y += r.height
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
+    return out

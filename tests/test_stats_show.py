@@ -1,0 +1,103 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from jacquard.formats.jacquard import JacquardDataset
+from jacquard.grasp import Grasp
+from jacquard.stats import dataset_stats
+from jacquard.visualize import colorize, draw_grasps, grasp_colour, show
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "jacquard.cli", *args], capture_output=True, text=True)
+
+
+def test_stats_on_generated_dataset(tiny_dataset):
+    s = dataset_stats(tiny_dataset)
+    assert (s["objects"], s["scenes"], s["grasps"], s["positions"]) == (2, 3, 9, 6)
+    assert s["variants_per_position_mean"] == pytest.approx(1.5)
+    assert sum(s["opening_histogram_px"].values()) == 6
+    assert sum(s["jaw_size_histogram_cm"].values()) == 9
+    assert 0.005 < s["stereo_invalid_fraction_mean"] < 0.02
+    lo, hi = s["perfect_depth_range_m"]
+    assert 1.3 < lo < hi < 1.6
+
+
+def test_stats_cli_json_and_table(tiny_dataset):
+    r = _cli("stats", str(tiny_dataset), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert {"objects", "scenes", "grasps", "positions"} <= set(s)
+    r = _cli("stats", str(tiny_dataset))
+    assert r.returncode == 0 and "positions" in r.stdout and "jaw sizes" in r.stdout
+
+
+@pytest.mark.samples
+def test_stats_on_real_samples(samples_root):
+    r = _cli("stats", str(samples_root), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert (s["objects"], s["scenes"], s["grasps"], s["positions"]) == (10, 48, 4832, 1293)
+    assert s["positions_per_scene_median"] == 30.5
+    # Every position's first row is a 2 cm jaw: the 2 cm class counts one row per position.
+    assert s["jaw_size_histogram_cm"]["2 cm"] == 1293
+
+
+def test_draw_grasps_marks_jaw_sides_darker():
+    img = np.full((100, 100, 3), 200, np.uint8)
+    g = Grasp(50, 50, 0, 40, 20)
+    out = draw_grasps(img, [g], width=1)
+    bright, dark = grasp_colour(0)
+    assert tuple(out[50, 30]) == dark  # jaw side at x = 30
+    assert tuple(out[40, 50]) == bright  # opening side at y = 40
+    assert tuple(out[50, 50]) == (200, 200, 200)  # inside untouched
+    assert (img == 200).all()  # input not modified
+
+
+def test_colorize_orders_near_and_far():
+    depth = np.linspace(1.0, 2.0, 100).reshape(10, 10)
+    rgb = colorize(depth, valid=depth < 1.95)
+    assert rgb[0, 0].sum() > rgb[9, 0].sum()  # near is bright
+    assert tuple(rgb[9, 9]) == (0, 0, 0)
+
+
+def test_show_scene_and_object_folder(tiny_dataset, tmp_path):
+    scene = next(iter(JacquardDataset(tiny_dataset)))
+    out = show(scene.prefix, tmp_path / "scene.png", size=64)
+    with Image.open(out) as im:
+        assert im.size == (4 * 64, 64)
+        panel = np.asarray(im)[:, :64]
+    # Rectangles drawn: the RGB panel differs from the original near the first grasp's jaw.
+    assert not np.array_equal(panel, scene.rgb)
+    out = show(tiny_dataset / ("a" * 32), tmp_path / "object.png", size=32)
+    with Image.open(out) as im:
+        assert im.size == (4 * 32, 2 * 32)  # one row per scene
+    r = _cli("show", str(scene.prefix), "-o", str(tmp_path / "cli.png"))
+    assert r.returncode == 0 and (tmp_path / "cli.png").is_file()
+
+
+def test_show_geometry_only_scene_draws_on_depth(tmp_path):
+    from jacquard.formats.jacquard import write_scene
+
+    from .conftest import make_scene_arrays
+
+    a = make_scene_arrays(64, 0)
+    write_scene(tmp_path, "geo", 0, perfect_depth=a["perfect_depth"], mask=a["mask"], grasps=a["grasps"])
+    out = show(tmp_path / "geo" / "0_geo", tmp_path / "g.png", size=64)
+    with Image.open(out) as im:
+        arr = np.asarray(im)
+    assert arr[:, :64].std() > 10  # a real picture, not the grey "missing" panel
+    assert (arr[20:40, 2 * 64 + 20 : 2 * 64 + 40] == 90).all()  # stereo panel greyed
+
+
+@pytest.mark.samples
+def test_show_real_scene_rectangles_lie_on_object(samples_root, tmp_path):
+    scene = next(iter(JacquardDataset(samples_root)))
+    out = show(scene.prefix, tmp_path / "real.png")
+    assert out.stat().st_size > 10_000
+    centres_on_object = [scene.mask[round(g.y), round(g.x)] for g in scene.grasps]
+    assert np.mean(centres_on_object) > 0.9
