@@ -1,0 +1,179 @@
+"""Grasp candidates drawn from the density of aligned edges, as in the Jacquard paper.
+
+A parallel-jaw grasp holds when the jaws close on two opposing surfaces. In a top view these are
+pairs of *aligned edges*: an edge of the object's height field whose uphill direction points into
+the object, and, at most one gripper opening further along that direction, an edge whose uphill
+direction points back. Every edge pixel is paired this way (a vectorised march along its gradient),
+and the midpoints of the pairs form the probability map candidates are drawn from: a candidate takes
+a random pair, jitters its centre along the edges, its angle, and an opening wider than the pair
+distance (the jaws must start open around the object). A small fraction of candidates is drawn
+uniformly over the object mask, so that shapes without clean edge pairs are still explored.
+
+Everything is in pixels of the given camera; lengths in metres are converted with the depth at the
+candidate's centre (``px = m · f / z``). Deterministic for a given ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from jacquard.camera import Camera
+from jacquard.grasp import Grasp
+
+
+class SamplerConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    candidates: int = Field(2000, ge=1, description="candidates drawn per scene")
+    uniform_fraction: float = Field(0.1, ge=0, le=1, description="share drawn uniformly on the mask")
+    max_opening_m: float = Field(0.10, gt=0, description="gripper's largest opening")
+    opening_factor: tuple[float, float] = Field((1.15, 1.8), description="opening / pair distance range")
+    opening_extra_m: float = Field(0.004, ge=0, description="added to every opening (jaw clearance)")
+    angle_jitter_deg: float = Field(6.0, ge=0, description="s.d. of the angle noise")
+    centre_jitter: float = Field(0.35, ge=0, description="centre jitter along the edges, × pair distance")
+    min_edge_height_m: float = Field(0.003, gt=0, description="height step that makes an edge")
+    antipodal_cos: float = Field(0.8, ge=0, le=1, description="|cos| between opposing edge normals")
+    max_pairs: int = Field(20000, ge=1, description="edge pixels paired at most (subsampled)")
+    jaw_m: float = Field(0.02, gt=0, description="jaw size of the candidates (the 2 cm first pass)")
+
+
+@dataclass(frozen=True)
+class EdgePairs:
+    """Aligned edge pairs: midpoints (N, 2) in pixels, unit closing directions (N, 2), distances (N,)."""
+
+    midpoints: np.ndarray
+    directions: np.ndarray
+    distances: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.distances)
+
+
+def height_field(camera: Camera, depth: np.ndarray) -> np.ndarray:
+    """Height of the seen surface above the table along the camera z (m); 0 on the table."""
+    plane = camera.plane_depth()
+    h = np.where(np.isfinite(depth) & (depth > 0), plane - depth, 0.0)
+    return np.clip(h, 0.0, None)
+
+
+def edge_pairs(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
+               rng: np.random.Generator) -> EdgePairs:
+    """Pair each edge pixel with the first opposing edge along its uphill direction."""
+    import cv2
+
+    h = height_field(camera, depth).astype(np.float32)
+    h = np.where(mask, np.maximum(h, config.min_edge_height_m), h)  # flat objects still have a rim
+    gx = cv2.Sobel(h, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(h, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    mag = np.hypot(gx, gy)
+    edges = mag > config.min_edge_height_m / 2.0
+    vs, us = np.nonzero(edges)
+    if len(us) == 0:
+        return EdgePairs(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    if len(us) > config.max_pairs:
+        keep = np.sort(rng.choice(len(us), config.max_pairs, replace=False))
+        us, vs = us[keep], vs[keep]
+    nx = gx[vs, us] / mag[vs, us]
+    ny = gy[vs, us] / mag[vs, us]
+    z = depth[vs, us]
+    max_px = np.ceil(config.max_opening_m * camera.intrinsics.fx / np.nanmin(depth[mask]) if mask.any()
+                     else config.max_opening_m * camera.intrinsics.fx / np.nanmin(depth))
+    steps = np.arange(2, int(max_px) + 1, dtype=np.float32)
+    qu = np.rint(us[:, None] + nx[:, None] * steps[None, :]).astype(np.int64)
+    qv = np.rint(vs[:, None] + ny[:, None] * steps[None, :]).astype(np.int64)
+    inside = (qu >= 0) & (qu < camera.width) & (qv >= 0) & (qv < camera.height)
+    qu, qv = np.clip(qu, 0, camera.width - 1), np.clip(qv, 0, camera.height - 1)
+    q_mag = mag[qv, qu]
+    dot = (gx[qv, qu] * nx[:, None] + gy[qv, qu] * ny[:, None]) / np.maximum(q_mag, 1e-12)
+    hit = inside & edges[qv, qu] & (dot < -config.antipodal_cos)
+    found = hit.any(axis=1)
+    first = np.argmax(hit, axis=1)
+    dist = steps[first].astype(float)
+    # Pairs wider than the gripper at their own depth cannot be grasped.
+    limit = config.max_opening_m * camera.intrinsics.fx / np.where(z > 0, z, np.inf)
+    ok = found & (dist * config.opening_factor[0] <= limit)
+    d = np.stack([nx, ny], axis=1)[ok]
+    mid = np.stack([us, vs], axis=1)[ok] + d * dist[ok, None] / 2.0
+    return EdgePairs(mid.astype(float), d.astype(float), dist[ok])
+
+
+def probability_map(pairs: EdgePairs, shape: tuple[int, int], blur_px: float = 3.0) -> np.ndarray:
+    """Density of aligned-edge midpoints, normalised to sum 1 (for pictures and diagnostics)."""
+    import cv2
+
+    m = np.zeros(shape, np.float32)
+    if len(pairs):
+        u = np.clip(np.rint(pairs.midpoints[:, 0]).astype(int), 0, shape[1] - 1)
+        v = np.clip(np.rint(pairs.midpoints[:, 1]).astype(int), 0, shape[0] - 1)
+        np.add.at(m, (v, u), 1.0)
+        m = cv2.GaussianBlur(m, (0, 0), blur_px)
+    total = m.sum()
+    return m / total if total > 0 else m
+
+
+def _px_per_m(camera: Camera, depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    u = np.clip(np.rint(uv[:, 0]).astype(int), 0, camera.width - 1)
+    v = np.clip(np.rint(uv[:, 1]).astype(int), 0, camera.height - 1)
+    z = depth[v, u]
+    return camera.intrinsics.fx / np.where(z > 0, z, np.nan)
+
+
+def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
+                      rng: np.random.Generator, n: int | None = None) -> list[Grasp]:
+    """``n`` (default ``config.candidates``) edge-density candidates, the rest uniform on the mask."""
+    n = config.candidates if n is None else n
+    pairs = edge_pairs(camera, depth, mask, config, rng)
+    n_uniform = n if len(pairs) == 0 else round(n * config.uniform_fraction)
+    n_edge = n - n_uniform
+    out: list[Grasp] = []
+    if n_edge:
+        idx = rng.integers(0, len(pairs), n_edge)
+        d = pairs.directions[idx]
+        dist = pairs.distances[idx]
+        along = np.stack([-d[:, 1], d[:, 0]], axis=1)  # along the edges
+        shift = rng.uniform(-1, 1, n_edge) * config.centre_jitter * dist
+        centre = pairs.midpoints[idx] + along * shift[:, None] + rng.normal(0, 0.5, (n_edge, 2))
+        theta = np.degrees(np.arctan2(d[:, 1], d[:, 0])) + rng.normal(0, config.angle_jitter_deg, n_edge)
+        factor = rng.uniform(*config.opening_factor, n_edge)
+        out += _grasps(camera, depth, config, centre, theta, dist * factor)
+    if n_uniform:
+        out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True)
+    return out
+
+
+def sample_uniform(camera: Camera, depth: np.ndarray, config: SamplerConfig, rng: np.random.Generator,
+                   n: int | None = None, mask: np.ndarray | None = None) -> list[Grasp]:
+    """Baseline: centres uniform over the image (or the mask), random angle and opening."""
+    n = config.candidates if n is None else n
+    return _uniform(camera, depth, mask, config, rng, n, on_mask=mask is not None)
+
+
+def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config: SamplerConfig,
+             rng: np.random.Generator, n: int, on_mask: bool) -> list[Grasp]:
+    if on_mask and mask is not None and mask.any():
+        vs, us = np.nonzero(mask)
+        pick = rng.integers(0, len(us), n)
+        centre = np.stack([us[pick], vs[pick]], axis=1) + rng.uniform(-0.5, 0.5, (n, 2))
+    else:
+        centre = rng.uniform([0, 0], [camera.width - 1, camera.height - 1], (n, 2))
+    theta = rng.uniform(-90, 90, n)
+    opening_m = rng.uniform(0.01, config.max_opening_m, n)
+    return _grasps(camera, depth, config, centre, theta, opening_m * _px_per_m(camera, depth, centre),
+                   add_extra=False)
+
+
+def _grasps(camera: Camera, depth: np.ndarray, config: SamplerConfig, centre: np.ndarray,
+            theta: np.ndarray, opening_px: np.ndarray, add_extra: bool = True) -> list[Grasp]:
+    """Clip to the image and the gripper's opening, set the jaw size, round like Jacquard files."""
+    centre = np.clip(centre, 0, [camera.width - 1, camera.height - 1])
+    ppm = _px_per_m(camera, depth, centre)
+    if add_extra:
+        opening_px = opening_px + config.opening_extra_m * ppm
+    opening_px = np.minimum(opening_px, config.max_opening_m * ppm)
+    jaw_px = config.jaw_m * ppm
+    theta = (theta + 90.0) % 180.0 - 90.0
+    rows = np.round(np.stack([centre[:, 0], centre[:, 1], theta, opening_px, jaw_px], axis=1), 5)
+    return [Grasp(*map(float, r)) for r in rows if np.isfinite(r).all()]

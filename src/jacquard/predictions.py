@@ -1,0 +1,154 @@
+"""Grasp prediction files, as grasp detectors write them for evaluation.
+
+Three formats, picked by content (or by the file suffix when given):
+
+* ``jacquard``: what GG-CNN and GR-ConvNet write with ``--jacquard-output``: alternating lines,
+  a scene name ``<k>_<objid>`` then ``x;y;theta;w;h`` at 1024-px scale in Jacquard's own angle
+  convention (they negate their angle back when writing).
+* ``csv``: a header with ``scene,x,y,theta,opening,jaw`` (any column order, extra columns ignored).
+* ``json``: either a list of objects with those keys, or an object mapping each scene name to a list
+  of ``[x, y, theta, opening, jaw]`` rows.
+
+Scene names may carry a path or a file suffix (``.../0_abc_RGB.png``); they are reduced to ``<k>_<objid>``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from jacquard.errors import DataError
+from jacquard.formats.jacquard import SCENE_FILES
+from jacquard.grasp import Grasp
+
+_SCENE = re.compile(r"^\d+_[^;,\s]+$")
+FIELDS = ("x", "y", "theta", "opening", "jaw")
+
+
+@dataclass(frozen=True)
+class Prediction:
+    scene: str
+    grasp: Grasp
+    index: int  # position in the file, for reporting
+
+
+def clean_scene_name(raw: str) -> str:
+    name = Path(raw.strip()).name
+    for suffix in SCENE_FILES.values():
+        if name.endswith("_" + suffix):
+            return name[: -len(suffix) - 1]
+    return name
+
+
+def _grasp(values: list, path: Path, line: int | None) -> Grasp:
+    try:
+        v = [float(x) for x in values]
+    except (TypeError, ValueError):
+        raise DataError(path, f"not a number in {values!r}", line) from None
+    if len(v) != 5:
+        raise DataError(path, f"expected 5 values x;y;theta;opening;jaw, got {len(v)}", line)
+    if not np.isfinite(v).all():
+        raise DataError(path, f"non-finite value in {values!r}", line)
+    return Grasp(*v)
+
+
+def _scene(raw: str, path: Path, line: int | None) -> str:
+    name = clean_scene_name(raw)
+    if not _SCENE.match(name):
+        raise DataError(path, f"not a scene name '<k>_<objid>': {raw.strip()!r}", line)
+    return name
+
+
+def parse_jacquard_output(text: str, path: Path) -> list[Prediction]:
+    lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
+    if len(lines) % 2:
+        raise DataError(path, "odd number of lines: expected scene-name / grasp pairs", lines[-1][0])
+    out = []
+    for j in range(0, len(lines), 2):
+        (ln_s, s), (ln_g, g) = lines[j], lines[j + 1]
+        out.append(Prediction(_scene(s, path, ln_s), _grasp(g.split(";"), path, ln_g), j // 2))
+    return out
+
+
+def parse_csv(text: str, path: Path) -> list[Prediction]:
+    reader = csv.DictReader(io.StringIO(text))
+    missing = {"scene", *FIELDS} - set(reader.fieldnames or [])
+    if missing:
+        raise DataError(path, f"CSV header lacks column(s) {', '.join(sorted(missing))}", 1)
+    out = []
+    for i, row in enumerate(reader):
+        line = i + 2
+        out.append(Prediction(_scene(row["scene"] or "", path, line), _grasp([row[f] for f in FIELDS],
+                                                                              path, line), i))
+    return out
+
+
+def parse_json(text: str, path: Path) -> list[Prediction]:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise DataError(path, f"invalid JSON ({e.msg})", e.lineno) from None
+    out: list[Prediction] = []
+    if isinstance(data, dict):
+        for scene, rows in data.items():
+            if not isinstance(rows, list):
+                raise DataError(path, f"scene {scene!r}: expected a list of [x, y, theta, opening, jaw]")
+            for r in rows:
+                if not isinstance(r, list):
+                    raise DataError(path, f"scene {scene!r}: expected a list of 5 numbers, got {r!r}")
+                out.append(Prediction(_scene(scene, path, None), _grasp(r, path, None), len(out)))
+    elif isinstance(data, list):
+        for r in data:
+            if not isinstance(r, dict) or "scene" not in r:
+                raise DataError(path, f"expected objects with keys scene, {', '.join(FIELDS)}; got {r!r}")
+            try:
+                values = [r[f] for f in FIELDS]
+            except KeyError as e:
+                raise DataError(path, f"prediction {len(out)} lacks key {e.args[0]!r}") from None
+            out.append(Prediction(_scene(str(r["scene"]), path, None), _grasp(values, path, None), len(out)))
+    else:
+        raise DataError(path, "expected a JSON list or object")
+    return out
+
+
+def read_predictions(path: str | Path, fmt: str | None = None) -> list[Prediction]:
+    """Predictions from a file in any of the module's formats (``fmt`` forces one)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "file is missing")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DataError(path, f"not a text file ({e.reason})") from None
+    if fmt is None:
+        stripped = text.lstrip()
+        if path.suffix.lower() == ".json" or stripped[:1] in ("[", "{"):
+            fmt = "json"
+        elif path.suffix.lower() == ".csv" or stripped.split("\n", 1)[0].startswith("scene,"):
+            fmt = "csv"
+        else:
+            fmt = "jacquard"
+    parsers = {"jacquard": parse_jacquard_output, "csv": parse_csv, "json": parse_json}
+    if fmt not in parsers:
+        raise ValueError(f"unknown prediction format {fmt!r}; choose from {sorted(parsers)}")
+    preds = parsers[fmt](text, path)
+    if not preds:
+        raise DataError(path, "no predictions in the file")
+    return preds
+
+
+def write_jacquard_output(predictions: list[Prediction], path: str | Path) -> None:
+    """The peers' ``--jacquard-output`` format (2 decimals, as they write it)."""
+    from jacquard.io import write_text_atomic
+
+    lines = []
+    for p in predictions:
+        lines.append(p.scene)
+        lines.append(";".join(f"{v:0.2f}" for v in p.grasp.as_tuple()))
+    write_text_atomic(path, "\n".join(lines) + "\n")

@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from jacquard.annotate.dedup import DedupConfig, deduplicate
+from jacquard.annotate.sampler import (
+    SamplerConfig,
+    edge_pairs,
+    probability_map,
+    sample_candidates,
+    sample_uniform,
+)
+from jacquard.camera import jacquard_camera
+from jacquard.grasp import Grasp, angle_difference
+
+
+def box_scene(size=256, half=(0.03, 0.08), height=0.04):
+    """Depth and mask of an axis-aligned box top (ignoring its sides) on the Jacquard plane."""
+    cam = jacquard_camera(size)
+    uv = cam.pixel_grid()
+    rays = cam.rays(uv) @ cam.rotation.T
+    t_top = (height - cam.position[2]) / rays[..., 2]
+    top = cam.position + rays * t_top[..., None]
+    mask = (np.abs(top[..., 0]) < half[0]) & (np.abs(top[..., 1]) < half[1])
+    depth = np.where(mask, t_top, cam.plane_depth())
+    return cam, depth, mask
+
+
+def test_edge_pairs_span_the_graspable_side_only():
+    cam, depth, mask = box_scene()
+    pairs = edge_pairs(cam, depth, mask, SamplerConfig(), np.random.default_rng(0))
+    assert len(pairs) > 20
+    # 6 cm wide (graspable), 16 cm long (wider than the 10 cm gripper): all pairs cross the 6 cm side.
+    px_6cm = 0.06 * cam.intrinsics.fx / np.median(depth[mask])
+    assert np.median(pairs.distances) == pytest.approx(px_6cm, rel=0.1)
+    assert np.all(np.abs(pairs.directions[:, 0]) > 0.9)
+    assert mask[np.rint(pairs.midpoints[:, 1]).astype(int), np.rint(pairs.midpoints[:, 0]).astype(int)].all()
+    pm = probability_map(pairs, mask.shape)
+    assert pm.sum() == pytest.approx(1.0) and pm[~mask].sum() < 0.2
+
+
+def test_candidates_are_aligned_wider_than_the_object_and_deterministic():
+    cam, depth, mask = box_scene()
+    cfg = SamplerConfig(candidates=400, uniform_fraction=0.1)
+    a = sample_candidates(cam, depth, mask, cfg, np.random.default_rng(3))
+    b = sample_candidates(cam, depth, mask, cfg, np.random.default_rng(3))
+    assert a == b and len(a) == 400
+    edge = a[:360]
+    assert np.mean([angle_difference(g.theta, 0) < 20 for g in edge]) > 0.95
+    px_6cm = 0.06 * cam.intrinsics.fx / np.median(depth[mask])
+    assert min(g.opening for g in edge) > px_6cm
+    px_10cm = 0.10 * cam.intrinsics.fx / depth.min()
+    assert max(g.opening for g in a) <= px_10cm + 1e-6
+    jaw = 0.02 * cam.intrinsics.fx / np.median(depth[mask])
+    assert np.median([g.jaw for g in a]) == pytest.approx(jaw, rel=0.02)
+    # Values are stored as Jacquard files store them: 5 decimals.
+    assert all(round(v, 5) == v for g in a for v in g.as_tuple())
+
+
+def test_no_edges_falls_back_to_uniform_on_mask():
+    cam = jacquard_camera(64)
+    depth = cam.plane_depth()
+    mask = np.zeros(depth.shape, bool)
+    mask[20:30, 20:30] = True  # a mask with no height: no edges in depth
+    cands = sample_candidates(cam, depth.copy(), mask, SamplerConfig(candidates=50, min_edge_height_m=10.0),
+                              np.random.default_rng(0))
+    assert len(cands) == 50
+    assert all(19.5 <= g.x <= 30.5 and 19.5 <= g.y <= 30.5 for g in cands)
+
+
+def test_uniform_baseline_covers_the_image():
+    cam, depth, _ = box_scene(128)
+    cands = sample_uniform(cam, depth, SamplerConfig(), np.random.default_rng(0), n=2000)
+    xs = np.array([g.x for g in cands])
+    assert xs.min() < 10 and xs.max() > 117
+
+
+def test_dedup_hand_cases():
+    cfg = DedupConfig(position_px=10, angle_deg=15, opening_px=20)
+    g = [Grasp(100, 100, 0, 50, 20), Grasp(105, 100, 10, 60, 20),  # duplicate of 0
+         Grasp(100, 100, 40, 50, 20),  # other angle
+         Grasp(100, 100, 178, 55, 20),  # 2° from the first modulo 180: duplicate
+         Grasp(130, 100, 0, 50, 20),  # elsewhere
+         Grasp(100, 100, 0, 90, 20)]  # much wider
+    assert deduplicate(g, cfg) == [0, 2, 4, 5]
+    # Thresholds scale with the image width.
+    assert deduplicate([Grasp(50, 50, 0, 25, 10), Grasp(54, 50, 0, 25, 10)], cfg, image_width=512) == [0]
+    assert deduplicate([Grasp(50, 50, 0, 25, 10), Grasp(56, 50, 0, 25, 10)], cfg, image_width=512) == [0, 1]
+    assert deduplicate([], cfg) == []
