@@ -43,6 +43,16 @@ def _require(path: Path) -> None:
         raise DataError(path, "file is missing")
 
 
+def read_text(path: str | Path) -> str:
+    """A UTF-8 text file, or a DataError naming it."""
+    path = Path(path)
+    _require(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DataError(path, f"not a text file ({e.reason})") from None
+
+
 def read_png(path: str | Path, channels: int) -> np.ndarray:
     """8-bit PNG as (H, W, 3) for ``channels=3`` or (H, W) for ``channels=1``."""
     from PIL import Image, UnidentifiedImageError

@@ -26,6 +26,7 @@ import numpy as np
 from jacquard.errors import DataError
 from jacquard.formats.jacquard import SCENE_FILES
 from jacquard.grasp import Grasp
+from jacquard.io import read_text, write_text_atomic
 
 _SCENE = re.compile(r"^\d+_[^;,\s]+$")
 FIELDS = ("x", "y", "theta", "opening", "jaw")
@@ -120,12 +121,7 @@ def parse_json(text: str, path: Path) -> list[Prediction]:
 def read_predictions(path: str | Path, fmt: str | None = None) -> list[Prediction]:
     """Predictions from a file in any of the module's formats (``fmt`` forces one)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "file is missing")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as e:
-        raise DataError(path, f"not a text file ({e.reason})") from None
+    text = read_text(path)
     if fmt is None:
         stripped = text.lstrip()
         if path.suffix.lower() == ".json" or stripped[:1] in ("[", "{"):
@@ -145,8 +141,6 @@ def read_predictions(path: str | Path, fmt: str | None = None) -> list[Predictio
 
 def write_jacquard_output(predictions: list[Prediction], path: str | Path) -> None:
     """The peers' ``--jacquard-output`` format (2 decimals, as they write it)."""
-    from jacquard.io import write_text_atomic
-
     lines = []
     for p in predictions:
         lines.append(p.scene)

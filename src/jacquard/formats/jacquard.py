@@ -34,6 +34,7 @@ from jacquard.grasp import Grasp
 from jacquard.io import (
     read_float_tiff,
     read_png,
+    read_text,
     write_float_tiff,
     write_png,
     write_text_atomic,
@@ -191,13 +192,7 @@ class JacquardScene:
     @cached_property
     def grasps(self) -> list[Grasp]:
         path = self.path("grasps")
-        if not path.is_file():
-            raise DataError(path, "file is missing")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as e:
-            raise DataError(path, f"not a text file ({e.reason})") from None
-        grasps = parse_grasps(text, path)
+        grasps = parse_grasps(read_text(path), path)
         if self._size is not None:
             h, w = self._size
             for lineno, g in enumerate(grasps, start=1):
@@ -213,10 +208,8 @@ class JacquardScene:
     def scene_info(self) -> dict:
         """The parsed ``scene.json`` (present in datasets we generate, absent in real Jacquard)."""
         path = self.path("scene")
-        if not path.is_file():
-            raise DataError(path, "file is missing")
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
+            return json.loads(read_text(path))
         except json.JSONDecodeError as e:
             raise DataError(path, f"invalid JSON ({e.msg})", e.lineno) from None
 
