@@ -85,6 +85,7 @@ def test_to_3d_on_the_plane():
     # Pixel footprint at this depth: metres = px · z / f.
     z = depth[300, 256]
     assert pose.opening == pytest.approx(40 * z / cam.intrinsics.fx, rel=0.02)
+    assert pose.jaw == pytest.approx(10 * z / cam.intrinsics.fx, rel=1e-9)
     # Image clockwise θ is a negative (clockwise seen from above) rotation on the table.
     assert math.degrees(math.atan2(pose.closing[1], pose.closing[0])) == pytest.approx(-30, abs=2)
 
@@ -102,7 +103,7 @@ def test_to_3d_and_back_roundtrip():
         assert back.y == pytest.approx(g.y, abs=1e-6)
         assert angle_difference(back.theta, g.theta) < 1e-6
         assert back.opening == pytest.approx(g.opening, rel=1e-4)  # perspective: ends not symmetric
-        assert back.jaw == pytest.approx(g.jaw, rel=0.02)
+        assert back.jaw == pytest.approx(g.jaw, rel=1e-9)
 
 
 def test_pose_dict_roundtrip_and_frame():

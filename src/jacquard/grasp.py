@@ -135,8 +135,10 @@ class Grasp:
 
         The centre is the surface point under the rectangle centre; the approach is the inward
         surface normal there (fitted to the valid depth in a small window); the closing axis and
-        both widths come from the rectangle's ends mapped onto the plane through the centre
-        perpendicular to the approach.
+        the opening come from the rectangle's ends mapped onto the plane through the centre
+        perpendicular to the approach. The jaw size is the rectangle height at the centre's
+        pixel footprint (``jaw_px · z / f``), as in real Jacquard files, whose jaw heights are in
+        exact 1:2:3:4:6 ratio for one position whatever the surface's tilt.
         """
         window = window if window is not None else max(1, round(camera.width / 512))
         z, normal = surface_at(camera, depth, self.x, self.y, window)
@@ -153,14 +155,11 @@ class Grasp:
             return origin + t * ray
 
         d = self.closing_direction
-        p = self.jaw_direction
         half_o = max(self.opening / 2.0, 0.5)
         a, b = on_grip_plane(self.center - d * half_o), on_grip_plane(self.center + d * half_o)
         closing = (b - a) / np.linalg.norm(b - a)
         opening_m = float(np.linalg.norm(b - a)) * self.opening / (2 * half_o)
-        half_j = max(self.jaw / 2.0, 0.5)
-        c1, c2 = on_grip_plane(self.center - p * half_j), on_grip_plane(self.center + p * half_j)
-        jaw_m = float(np.linalg.norm(c2 - c1)) * self.jaw / (2 * half_j)
+        jaw_m = self.jaw * z / camera.intrinsics.fx
         return GraspPose(centre, approach, closing, opening_m, jaw_m)
 
 
@@ -198,17 +197,14 @@ class GraspPose:
 
     def to_image(self, camera: Camera) -> Grasp:
         """The rectangle this pose projects to (inverse of :meth:`Grasp.to_3d`)."""
-        uv_c, _ = camera.project(self.center)
+        uv_c, z = camera.project(self.center)
         o = self.closing * max(self.opening / 2.0, 1e-4)
         ua, _ = camera.project(self.center - o)
         ub, _ = camera.project(self.center + o)
         dv = ub - ua
         theta = math.degrees(math.atan2(dv[1], dv[0]))
         opening_px = float(np.linalg.norm(dv)) * self.opening / (2 * max(self.opening / 2.0, 1e-4))
-        j = self.jaw_axis * max(self.jaw / 2.0, 1e-4)
-        u1, _ = camera.project(self.center - j)
-        u2, _ = camera.project(self.center + j)
-        jaw_px = float(np.linalg.norm(u2 - u1)) * self.jaw / (2 * max(self.jaw / 2.0, 1e-4))
+        jaw_px = self.jaw * camera.intrinsics.fx / float(z)
         return Grasp(float(uv_c[0]), float(uv_c[1]), theta, opening_px, jaw_px)
 
     def to_dict(self) -> dict:
