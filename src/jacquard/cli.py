@@ -71,6 +71,75 @@ def stats(
         console.print(t)
 
 
+@app.command()
+def generate(
+    objects: str = typer.Option(
+        "builtin", "--objects", help="builtin[:N], a folder of meshes, or a ShapeNetSem root."
+    ),
+    out: Path = typer.Option(Path("jacquard-data"), "--out", help="Output dataset root."),
+    scenes_per_object: int | None = typer.Option(None, "--scenes-per-object", min=1, help="Default 5."),
+    candidates: int | None = typer.Option(None, "--candidates", min=1, help="Candidates per scene (2000)."),
+    resolution: int | None = typer.Option(None, "--resolution", min=16, help="Image size in pixels (1024)."),
+    seed: int | None = typer.Option(None, "--seed", help="Global seed (0)."),
+    config_file: Path | None = typer.Option(None, "--config", help="TOML with any setting of any stage."),
+    no_render: bool = typer.Option(False, "--no-render", help="Geometry only: ray-cast depth and mask."),
+) -> None:
+    """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files."""
+    from jacquard.generate import GenerateConfig
+    from jacquard.generate import generate as run
+    from jacquard.progress import generation_progress, print_generation_summary
+
+    if not no_render:
+        raise typer.BadParameter("rendering is not available yet: pass --no-render for a geometry-only "
+                                 "dataset (ray-cast perfect depth and mask)", param_hint="--no-render")
+    config = GenerateConfig.load(config_file, {
+        "seed": seed, "scenes_per_object": scenes_per_object, "resolution": resolution,
+        "annotation": {"sampler": {"candidates": candidates}},
+    })
+    from jacquard.objects.source import resolve_objects
+
+    total = len(resolve_objects(objects, seed=config.seed)) * config.scenes_per_object
+    with generation_progress(console, total) as on_scene:
+        summary = run(objects, out, config, progress=on_scene)
+    print_generation_summary(console, summary, out)
+    if summary.failed:
+        raise typer.Exit(2 if summary.ok else 1)
+
+
+@app.command()
+def sgt(
+    dataset: Path = typer.Option(..., "--dataset", help="Dataset root with scene.json files."),
+    predictions: Path = typer.Option(
+        ..., "--predictions", help="Predictions (peers' --jacquard-output, CSV or JSON)."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="Write per-grasp outcomes to this CSV."),
+    fmt: str | None = typer.Option(None, "--format", help="jacquard, csv or json (default: from content)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Simulated grasp trials: rebuild each scene and run the predicted grasps."""
+    from rich.progress import Progress
+
+    from jacquard.predictions import read_predictions
+    from jacquard.sgt import evaluate_sgt
+
+    preds = read_predictions(predictions, fmt)
+    with Progress(console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("simulated grasp trials", total=len(preds))
+        report = evaluate_sgt(dataset, preds, progress=lambda n: bar.advance(task, n))
+    if out is not None:
+        report.write_csv(out)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict()))
+        return
+    t = Table(title=f"SGT on {dataset}")
+    t.add_column("outcome")
+    t.add_column("trials", justify="right")
+    for reason, n in report.reasons().items():
+        t.add_row(reason, str(n))
+    console.print(t)
+    console.print(f"success rate: {report.successes}/{report.trials} = {report.success_rate:.2%}")
+
+
 def main() -> None:
     """Entry point: user errors print in one line and exit 1, without a traceback."""
     try:

@@ -85,7 +85,12 @@ def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) 
     if scene.has("rgb"):
         base, base_name = scene.rgb, "RGB"
     elif depth is not None:
-        base, base_name = colorize(depth), "perfect depth"
+        # Geometry-only scene: shade the height above the table, where the object stands out.
+        from jacquard.annotate.sampler import height_field
+        from jacquard.stats import dataset_camera
+
+        height = height_field(dataset_camera(scene.folder.parent, depth.shape[1]), depth)
+        base, base_name = colorize(-height, lo=-max(float(height.max()), 1e-3), hi=0.0), "height"
     else:
         base, base_name = None, "RGB"
     lo = hi = None

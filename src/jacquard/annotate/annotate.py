@@ -1,0 +1,123 @@
+"""Label one scene as the paper does: candidates → 2 cm trials → dedup → the other jaw sizes.
+
+Self-consistency is by construction: every trial starts from exactly what SGT will later read — the
+rectangle as written (5 decimals), the depth image as written (float32), the same
+``Grasp.to_3d`` and the object at its recorded pose — so a grasp written as good succeeds again
+when SGT re-simulates it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from jacquard.annotate.dedup import DedupConfig, deduplicate
+from jacquard.annotate.sampler import SamplerConfig, sample_candidates
+from jacquard.camera import Camera
+from jacquard.grasp import Grasp, GraspPose
+from jacquard.objects.types import PreparedObject
+from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
+from jacquard.sim.settle import ObjectPose
+from jacquard.sim.trial import SceneState, run_trials
+
+
+class AnnotationConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sampler: SamplerConfig = Field(default_factory=SamplerConfig)
+    dedup: DedupConfig = Field(default_factory=DedupConfig)
+    first_jaw_m: float = Field(0.02, gt=0, description="jaw size of pass 1 (the paper's 2 cm)")
+    threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")
+
+
+@dataclass
+class Annotation:
+    """Rows in Jacquard order (per position: the first-pass jaw, then the other successful sizes)."""
+
+    grasps: list[Grasp]
+    poses: list[GraspPose]
+    jaws_m: list[float]
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def pose_records(self) -> list[dict[str, Any]]:
+        return [{**p.to_dict(), "jaw_size": j} for p, j in zip(self.poses, self.jaws_m, strict=True)]
+
+
+def grasp_pose(camera: Camera, depth: np.ndarray, grasp: Grasp) -> GraspPose | None:
+    """The 3D pose SGT will compute for this rectangle, or None where it has none (no depth)."""
+    try:
+        return grasp.to_3d(camera, depth)
+    except ValueError:
+        return None
+
+
+def jaw_pixels(camera: Camera, pose: GraspPose, jaw_m: float) -> float:
+    """Rectangle height (px) of a jaw size at this pose: the projected jaw axis, 5 decimals."""
+    return round(replace(pose, jaw=jaw_m).to_image(camera).jaw, 5)
+
+
+def annotate_scene(
+    obj: PreparedObject,
+    pose: ObjectPose,
+    camera: Camera,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    rng: np.random.Generator,
+    config: AnnotationConfig | None = None,
+    physics: PhysicsConfig | None = None,
+    gripper: GripperConfig | None = None,
+    trial: TrialConfig | None = None,
+) -> Annotation:
+    """Successful grasps of one settled scene. ``depth`` must be the float32 image that is written."""
+    config = config or AnnotationConfig()
+    physics, gripper, trial = physics or PhysicsConfig(), gripper or GripperConfig(), trial or TrialConfig()
+    depth = np.asarray(depth, dtype=np.float32)
+    scene = SceneState(obj, pose)
+    sizes = sorted(gripper.jaw_sizes)
+    first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
+
+    candidates = sample_candidates(camera, depth, mask, config.sampler, rng)
+    located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+    # Pass 1: every candidate with the first jaw size.
+    results = run_trials(scene, [p for _, p in located], physics=physics, gripper=gripper, trial=trial,
+                         jaw=first, nthread=config.threads)
+    good = [(g, p) for (g, p), r in zip(located, results, strict=True) if r.success]
+    reasons: dict[str, int] = {}
+    for r in results:
+        reasons[r.reason.value] = reasons.get(r.reason.value, 0) + 1
+    # Near-duplicates go before pass 2, so they cost no more trials.
+    kept = [good[i] for i in deduplicate([g for g, _ in good], config.dedup, camera.width)]
+
+    # Pass 2: each kept position with every other jaw size.
+    others = [s for s in sizes if s != first]
+    tries = [(i, s) for i in range(len(kept)) for s in others]
+    results2 = run_trials(scene, [replace(kept[i][1], jaw=s) for i, s in tries], physics=physics,
+                          gripper=gripper, trial=trial, nthread=config.threads) if tries else []
+    extra: dict[int, list[float]] = {}
+    for (i, s), r in zip(tries, results2, strict=True):
+        if r.success:
+            extra.setdefault(i, []).append(s)
+
+    rows: list[Grasp] = []
+    poses: list[GraspPose] = []
+    jaws: list[float] = []
+    for i, (g, p) in enumerate(kept):
+        for s in [first, *extra.get(i, [])]:
+            rows.append(replace(g, jaw=jaw_pixels(camera, p, s)))
+            poses.append(replace(p, jaw=s))
+            jaws.append(s)
+    stats = {
+        "candidates": len(candidates),
+        "located": len(located),
+        "pass1_outcomes": dict(sorted(reasons.items())),
+        "pass1_successes": len(good),
+        "positions": len(kept),
+        "pass2_trials": len(tries),
+        "pass2_successes": sum(r.success for r in results2),
+        "rows": len(rows),
+        "simulated_trials": sum(r.steps > 0 for r in results) + sum(r.steps > 0 for r in results2),
+    }
+    return Annotation(rows, poses, jaws, stats)

@@ -1,0 +1,193 @@
+"""Drop an object on the plane and simulate until it rests: the physics of a scene.
+
+The drop is drawn from ``seed`` alone (numpy ``default_rng``): a uniformly random orientation, a
+position uniform in a disc of ``drop_xy_radius`` around the origin, the lowest hull point a gap drawn
+from ``drop_gap`` above the plane, zero velocity. The object is at rest once its com speed and
+angular speed stay below the thresholds for ``rest_time`` of simulated time; simulated time
+(``max_sim_time``) and real time (``max_wall_time``) both bound the search. The model is plane +
+object only (the gripper does not exist yet); the trial model has the same contacts, so the recorded
+pose is at rest there too.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from jacquard.errors import JacquardError
+from jacquard.objects.types import PreparedObject
+from jacquard.sim.config import PhysicsConfig, SettleConfig
+from jacquard.sim.model import build_model, usable_hulls
+
+WALL_CHECK_STEPS = 100  # read the clock this often (steps)
+
+
+class SettleError(JacquardError):
+    """The object did not come to rest within the limits."""
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    """Pose of the object body (its com) in the world: position (m) and quaternion (w, x, y, z)."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.quaternion, dtype=float)
+        q = q / np.linalg.norm(q)
+        object.__setattr__(self, "position", np.asarray(self.position, dtype=float).reshape(3))
+        object.__setattr__(self, "quaternion", -q if q[0] < 0 else q)  # one sign per rotation
+
+    @property
+    def rotation(self) -> np.ndarray:
+        m = np.empty(9)
+        mujoco.mju_quat2Mat(m, self.quaternion)
+        return m.reshape(3, 3)
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return np.concatenate([self.position, self.quaternion])
+
+    def to_dict(self) -> dict:
+        return {"position": self.position.tolist(), "quaternion": self.quaternion.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ObjectPose:
+        return cls(np.array(d["position"]), np.array(d["quaternion"]))
+
+
+@dataclass(frozen=True)
+class SettleResult:
+    """Where the object came to rest, or where it was when a limit stopped the search."""
+
+    drop: ObjectPose
+    pose: ObjectPose
+    settled: bool
+    reason: str  # "settled", "sim_time_limit" or "wall_time_limit"
+    sim_time: float
+    steps: int
+    wall_time: float
+
+    def require(self) -> SettleResult:
+        """Self if settled, else a :class:`SettleError` saying which limit stopped it."""
+        if not self.settled:
+            raise SettleError(
+                f"object did not come to rest ({self.reason}) after {self.sim_time:.2f} s simulated, "
+                f"{self.wall_time:.2f} s real; last position {np.round(self.pose.position, 4).tolist()}"
+            )
+        return self
+
+
+def random_quaternion(rng: np.random.Generator) -> np.ndarray:
+    """Uniform over rotations (a normalised 4D Gaussian)."""
+    q = rng.standard_normal(4)
+    return q / np.linalg.norm(q)
+
+
+def drop_pose(obj: PreparedObject, config: SettleConfig, seed: int) -> ObjectPose:
+    """The seeded random drop pose (lowest hull point ``drop_gap`` above the plane)."""
+    rng = np.random.default_rng(seed)
+    quat = random_quaternion(rng)
+    r, angle = config.drop_xy_radius * np.sqrt(rng.random()), 2 * np.pi * rng.random()
+    gap = rng.uniform(*config.drop_gap)
+    pose = ObjectPose(np.zeros(3), quat)
+    lowest = min(float((h @ pose.rotation.T)[:, 2].min()) for h in usable_hulls(obj.hulls))
+    return ObjectPose(np.array([r * np.cos(angle), r * np.sin(angle), gap - lowest]), quat)
+
+
+def settle_physics(physics: PhysicsConfig, config: SettleConfig) -> PhysicsConfig:
+    """The trial physics plus rolling friction on the plane, which damps rolling modes."""
+    f = physics.plane_friction
+    return physics.model_copy(update={"condim": 6, "plane_friction": (f[0], f[1], config.rolling_friction)})
+
+
+def settle(
+    obj: PreparedObject,
+    seed: int,
+    physics: PhysicsConfig | None = None,
+    config: SettleConfig | None = None,
+    drop: ObjectPose | None = None,
+) -> SettleResult:
+    """Drop ``obj`` from the pose drawn from ``seed`` and simulate until it rests or a limit is hit.
+
+    ``drop`` overrides the seeded drop pose (for tests and hand-made scenes).
+
+    Two phases, repeated until both agree: (A) simulate with rolling friction on the plane until
+    the velocity thresholds hold for ``rest_time``; (B) restart from that pose at zero velocity in
+    the trial physics (``physics`` itself) for ``confirm_time`` and require the object to stay put,
+    so a pose balanced only by rolling friction (a cylinder on its rim) is not taken for rest.
+    The recorded pose is the one at the end of (B).
+    """
+    physics = physics or PhysicsConfig()
+    config = config or SettleConfig()
+    drop = drop if drop is not None else drop_pose(obj, config, seed)
+    rolling = _Sim(build_model(obj, settle_physics(physics, config)))
+    trial = _Sim(build_model(obj, physics))
+    rolling.data.qpos[:7] = drop.qpos
+    dt = physics.timestep
+    rest_steps = int(np.ceil(config.rest_time / dt))
+    confirm_steps = int(np.ceil(config.confirm_time / dt))
+    max_steps = int(np.ceil(config.max_sim_time / dt))
+    deadline = time.perf_counter() + config.max_wall_time
+    start, steps, reason = time.perf_counter(), 0, "sim_time_limit"
+    while steps < max_steps:
+        n, reason = rolling.run_until_rest(config, rest_steps, max_steps - steps, deadline)
+        steps += n
+        if reason != "settled" or steps + confirm_steps > max_steps:
+            reason = "sim_time_limit" if reason == "settled" else reason
+            break
+        before = ObjectPose(rolling.data.qpos[:3], rolling.data.qpos[3:7])
+        trial.data.qpos[:7] = before.qpos
+        trial.data.qvel[:] = 0.0
+        trial.step(confirm_steps)
+        steps += confirm_steps
+        after = trial.pose()
+        if _still(before, after, config):
+            return SettleResult(drop, after, True, "settled", steps * dt, steps, time.perf_counter() - start)
+        rolling.data.qpos[:] = trial.data.qpos
+        rolling.data.qvel[:] = trial.data.qvel
+        reason = "sim_time_limit"
+    return SettleResult(drop, rolling.pose(), False, reason, steps * dt, steps, time.perf_counter() - start)
+
+
+def _still(a: ObjectPose, b: ObjectPose, config: SettleConfig) -> bool:
+    moved = float(np.linalg.norm(a.position - b.position))
+    turned = 2 * float(np.arccos(min(1.0, abs(float(a.quaternion @ b.quaternion)))))
+    return moved <= config.confirm_distance and turned <= config.confirm_angle
+
+
+class _Sim:
+    """A model with its data; the object is the only free body."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+
+    def pose(self) -> ObjectPose:
+        return ObjectPose(self.data.qpos[:3].copy(), self.data.qpos[3:7].copy())
+
+    def step(self, n: int) -> None:
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+
+    def run_until_rest(
+        self, config: SettleConfig, rest_steps: int, max_steps: int, deadline: float
+    ) -> tuple[int, str]:
+        """Step until the velocity thresholds held ``rest_steps`` steps: (steps taken, reason)."""
+        m, d = self.model, self.data
+        lin2, ang2 = config.linear_velocity**2, config.angular_velocity**2
+        calm = 0
+        for step in range(1, max_steps + 1):
+            mujoco.mj_step(m, d)
+            v = d.qvel
+            slow = v[0] ** 2 + v[1] ** 2 + v[2] ** 2 < lin2 and v[3] ** 2 + v[4] ** 2 + v[5] ** 2 < ang2
+            calm = calm + 1 if slow else 0
+            if calm >= rest_steps:
+                return step, "settled"
+            if step % WALL_CHECK_STEPS == 0 and time.perf_counter() > deadline:
+                return step, "wall_time_limit"
+        return max_steps, "sim_time_limit"

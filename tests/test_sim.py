@@ -1,0 +1,271 @@
+"""The simulator: settling, gripper, kinematic rejection, grasp trials, batching, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from jacquard.grasp import GraspPose
+from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
+from jacquard.sim.gripper import GripperGeometry, snap_jaw
+from jacquard.sim.model import ModelError, build_model
+from jacquard.sim.script import Outcome, Schedule
+from jacquard.sim.settle import ObjectPose, SettleError, settle
+from jacquard.sim.testing import box, cylinder, l_shape
+from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def flat(size: tuple[float, float, float]) -> ObjectPose:
+    """A box of ``size`` lying flat at the origin, axes aligned with the world."""
+    return ObjectPose([0.0, 0.0, size[2] / 2], [1.0, 0.0, 0.0, 0.0])
+
+
+def top_down(
+    pose: ObjectPose, height: float, closing=(1.0, 0.0, 0.0), opening=0.05, jaw=0.02, offset=(0.0, 0.0)
+) -> GraspPose:
+    centre = pose.position + np.array([offset[0], offset[1], height / 2])
+    return GraspPose(centre, DOWN, np.array(closing, dtype=float), opening, jaw)
+
+
+@pytest.fixture(scope="module")
+def cube() -> SceneState:
+    obj = box(0.05, 0.05, 0.05)
+    return SceneState(obj, settle(obj, 0, drop=ObjectPose([0, 0, 0.05], [1, 0, 0, 0])).require().pose)
+
+
+@pytest.fixture(scope="module")
+def cube_sim(cube: SceneState) -> GraspSimulator:
+    return GraspSimulator(cube.obj, 0.02)
+
+
+# --- config ----------------------------------------------------------------------------------------
+def test_configs_round_trip_through_json():
+    for cfg in (PhysicsConfig(), SettleConfig(), GripperConfig(), TrialConfig()):
+        d = json.loads(json.dumps(cfg.to_dict()))
+        assert type(cfg).from_dict(d) == cfg
+    assert PhysicsConfig().solref == (0.004, 1.0)
+    assert GripperConfig().jaw_sizes == (0.01, 0.02, 0.03, 0.04, 0.06)
+
+
+def test_config_refuses_unresolvable_stiffness():
+    with pytest.raises(ValueError, match="solref"):
+        PhysicsConfig(timestep=0.004, solref=(0.004, 1.0))
+
+
+def test_snap_jaw():
+    sizes = GripperConfig().jaw_sizes
+    assert snap_jaw(0.021, sizes) == 0.02
+    assert snap_jaw(0.07, sizes) == 0.06
+    assert snap_jaw(0.0, sizes) == 0.01
+
+
+# --- model -----------------------------------------------------------------------------------------
+def test_model_uses_given_mass_and_drops_flat_hulls():
+    obj = l_shape()
+    sliver = np.array([[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0], [0.01, 0.01, 0]], dtype=float)
+    obj.hulls.append(sliver)
+    model = build_model(obj, PhysicsConfig(), GripperConfig(), 0.02)
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
+    assert model.body_mass[body] == pytest.approx(obj.mass)
+    assert int((model.geom_bodyid == body).sum()) == 2
+
+
+def test_model_without_any_hull_is_an_error():
+    obj = box(0.05, 0.05, 0.05)
+    obj.hulls[:] = [obj.hulls[0][:3]]
+    with pytest.raises(ModelError, match="no convex hull"):
+        build_model(obj, PhysicsConfig())
+
+
+def test_gripper_geometry_is_as_documented():
+    g = GripperGeometry(GripperConfig(), 0.04)
+    assert np.allclose(g.finger_half * 2, [0.01, 0.04, 0.05])
+    assert g.pregrasp_half_opening(0.05) == pytest.approx(0.03)
+    assert g.pregrasp_half_opening(0.2) == pytest.approx(0.05)  # capped at the 10 cm max opening
+    model = build_model(box(0.05, 0.05, 0.05), PhysicsConfig(), GripperConfig(), 0.04)
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "finger_a")
+    assert np.allclose(model.geom_size[gid], g.finger_half)
+
+
+# --- settling --------------------------------------------------------------------------------------
+def test_box_settles_flat_on_the_plane():
+    size = np.array([0.05, 0.04, 0.03])
+    res = settle(box(*size), seed=3)
+    assert res.settled and res.reason == "settled"
+    rot = res.pose.rotation
+    up = int(np.argmax(np.abs(rot[2])))  # the body axis that ends up vertical
+    assert abs(rot[2, up]) > 0.999
+    assert res.pose.position[2] == pytest.approx(size[up] / 2, abs=5e-4)
+    assert np.linalg.norm(res.pose.quaternion) == pytest.approx(1.0)
+
+
+def test_settling_is_seeded():
+    obj = box(0.05, 0.04, 0.03)
+    a, b, c = settle(obj, 7), settle(obj, 7), settle(obj, 8)
+    assert np.array_equal(a.pose.qpos, b.pose.qpos)
+    assert not np.array_equal(a.drop.qpos, c.drop.qpos)
+
+
+def test_tilted_rod_ends_lying_down():
+    rod = cylinder(0.005, 0.2, segments=16)
+    tilt = np.deg2rad(30.0)
+    drop = ObjectPose([0.0, 0.0, 0.12], [np.cos(tilt / 2), np.sin(tilt / 2), 0.0, 0.0])
+    res = settle(rod, 0, drop=drop).require()
+    axis = res.pose.rotation[:, 2]
+    assert abs(axis[2]) < 0.02  # horizontal
+    assert res.pose.position[2] == pytest.approx(0.005, abs=5e-4)
+
+
+def test_settle_limit_is_reported_and_can_raise():
+    res = settle(box(0.05, 0.05, 0.05), 0, config=SettleConfig(max_sim_time=0.05))
+    assert not res.settled and res.reason == "sim_time_limit"
+    with pytest.raises(SettleError, match="sim_time_limit"):
+        res.require()
+
+
+def test_settle_stops_at_the_wall_clock_limit():
+    res = settle(box(0.05, 0.05, 0.05), 0, config=SettleConfig(max_wall_time=1e-9))
+    assert not res.settled and res.reason == "wall_time_limit"
+
+
+# --- kinematic rejection ---------------------------------------------------------------------------
+def test_concave_object_is_checked_hull_by_hull():
+    obj = l_shape()  # legs 12 cm along x and 8 cm along y, 4 cm wide, 3 cm thick
+    pose = ObjectPose([0.0, 0.0, 0.015], [1.0, 0.0, 0.0, 0.0])
+    corner = pose.position + obj.hulls[0].min(axis=0)  # the L's outer corner, on the plane
+    sim = GraspSimulator(obj, 0.02)
+    across_leg = GraspPose(corner + [0.09, 0.02, 0.03], DOWN, [0, 1, 0], 0.04, 0.02)
+    in_the_notch = GraspPose(corner + [0.09, 0.06, 0.03], DOWN, [1, 0, 0], 0.02, 0.02)
+    assert sim.reject(pose, across_leg) is None
+    assert sim.reject(pose, in_the_notch) is Outcome.REJECTED_EMPTY  # inside the hull of the union
+
+
+def test_grasp_far_from_the_object_is_empty(cube: SceneState, cube_sim: GraspSimulator):
+    res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05, offset=(0.3, 0.0)))
+    assert res.reason is Outcome.REJECTED_EMPTY and not res.success and res.steps == 0
+
+
+def test_finger_inside_the_object_is_rejected(cube: SceneState, cube_sim: GraspSimulator):
+    res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05, opening=0.02))
+    assert res.reason is Outcome.REJECTED_COLLISION and res.steps == 0
+
+
+def test_gripper_in_the_plane_is_rejected(cube: SceneState, cube_sim: GraspSimulator):
+    under = GraspPose(cube.pose.position - [0, 0, 0.025], [0, 0, 1], [1, 0, 0], 0.05, 0.02)
+    assert cube_sim.reject(cube.pose, under) is Outcome.REJECTED_COLLISION
+
+
+def test_grasp_depth_stops_above_the_plane():
+    plate = box(0.06, 0.06, 0.01)
+    sim = GraspSimulator(plate, 0.02)
+    plan = sim.plan(top_down(flat((0.06, 0.06, 0.01)), 0.01, opening=0.06))
+    assert plan.depth == pytest.approx(0.01 - TrialConfig().plane_clearance)
+    assert (
+        sim.reject(flat((0.06, 0.06, 0.01)), top_down(flat((0.06, 0.06, 0.01)), 0.01, opening=0.06)) is None
+    )
+
+
+# --- trials ----------------------------------------------------------------------------------------
+def test_top_down_grasp_across_a_cube_succeeds_without_penetration(
+    cube: SceneState, cube_sim: GraspSimulator
+):
+    fingers = set(cube_sim.layout.gripper_geoms[:2])
+    hold = (cube_sim.script.schedule.bounds[3], cube_sim.script.schedule.bounds[4])
+    depths: list[float] = []
+
+    def record(step: int, data: mujoco.MjData) -> None:
+        if hold[0] <= step < hold[1]:
+            depths.extend(-c.dist for c in data.contact[: data.ncon] if {c.geom1, c.geom2} & fingers)
+
+    res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05), callback=record)
+    assert res.success and res.reason is Outcome.SUCCESS
+    assert res.lift == pytest.approx(TrialConfig().lift_height, abs=0.01)
+    assert cube_sim.script.schedule.hold_end < res.steps < cube_sim.script.schedule.total
+    assert depths, "fingers touched the cube during the hold"
+    assert max(depths) < 1e-3  # finger penetration at grip force
+
+
+def test_box_wider_than_the_gripper_cannot_be_grasped_across_its_wide_side():
+    size = (0.12, 0.06, 0.04)
+    scene = SceneState(box(*size), flat(size))
+    wide = top_down(scene.pose, size[2], closing=(1, 0, 0), opening=0.12)
+    narrow = top_down(scene.pose, size[2], closing=(0, 1, 0), opening=0.06)
+    res_wide, res_narrow = run_trials(scene, [wide, narrow])
+    assert not res_wide.success and res_wide.reason is Outcome.REJECTED_COLLISION
+    assert res_narrow.success
+
+
+def _mixed_poses(pose: ObjectPose) -> list[GraspPose]:
+    """Rejected, empty, failing and successful grasps on the 5 cm cube, with two jaw sizes."""
+    return [
+        top_down(pose, 0.05),
+        top_down(pose, 0.05, opening=0.02),
+        top_down(pose, 0.05, offset=(0.3, 0.0)),
+        top_down(pose, 0.05, closing=(np.cos(0.6), np.sin(0.6), 0.0), opening=0.08, offset=(0.02, 0.02)),
+        top_down(pose, 0.05, closing=(0.0, 1.0, 0.0), opening=0.06, jaw=0.04),
+        top_down(pose, 0.05, opening=0.07, offset=(0.022, 0.0)),
+        top_down(pose, 0.05, closing=(np.cos(0.6), np.sin(0.6), 0.0), opening=0.08, offset=(0.0, 0.02)),
+    ]
+
+
+def test_batched_trials_equal_one_by_one(cube: SceneState):
+    poses = _mixed_poses(cube.pose)
+    loop = run_trials(cube, poses, batched=False)
+    batch = run_trials(cube, poses, batched=True)
+    threads = run_trials(cube, poses, batched=True, nthread=2)
+    assert all(a.same_as(b) for a, b in zip(loop, batch, strict=True))
+    assert all(a.same_as(b) for a, b in zip(loop, threads, strict=True))
+    reasons = {r.reason for r in loop}
+    assert reasons >= {
+        Outcome.SUCCESS,
+        Outcome.REJECTED_COLLISION,
+        Outcome.REJECTED_EMPTY,
+        Outcome.NOT_LIFTED,
+    }
+    stopped = next(r for r in loop if r.reason is Outcome.NOT_LIFTED)
+    lift_end = Schedule.of(TrialConfig(), PhysicsConfig().timestep).bounds[2]
+    assert 0 < stopped.steps < lift_end  # stopped early, during the lift
+
+
+def test_same_inputs_give_identical_results_and_states(cube: SceneState):
+    grasp = top_down(cube.pose, 0.05, closing=(np.cos(0.3), np.sin(0.3), 0.0), opening=0.06)
+    first = GraspSimulator(cube.obj, 0.02).run(cube.pose, grasp)
+    again = GraspSimulator(cube.obj, 0.02).run(cube.pose, grasp)
+    assert first.final_state is not None
+    assert first.same_as(again)
+
+
+_PROCESS_SCRIPT = """
+import hashlib, numpy as np
+from jacquard.grasp import GraspPose
+from jacquard.sim.settle import settle
+from jacquard.sim.testing import box
+from jacquard.sim.trial import GraspSimulator
+obj = box(0.05, 0.04, 0.03)
+pose = settle(obj, 11).require().pose
+top = pose.position + [0, 0, 0.015]
+res = GraspSimulator(obj, 0.02).run(pose, GraspPose(top, [0, 0, -1], pose.rotation[:, 0], 0.05, 0.02))
+h = hashlib.sha256(pose.qpos.tobytes())
+h.update(res.final_state.tobytes())
+print(res.reason.value, h.hexdigest())
+"""
+
+
+def test_results_are_bit_identical_across_processes():
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", _PROCESS_SCRIPT], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    ]
+    assert runs[0] == runs[1]
+    assert hashlib.sha256(runs[0].encode()).hexdigest()  # non-empty output
+    assert runs[0].split()[0] in {o.value for o in Outcome}
