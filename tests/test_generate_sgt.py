@@ -23,8 +23,9 @@ SMALL = ["--resolution", "128", "--candidates", "60", "--scenes-per-object", "1"
 
 
 def small_config(**kw) -> GenerateConfig:
-    return GenerateConfig(resolution=128, scenes_per_object=1, seed=0,
-                          annotation=AnnotationConfig(sampler=SamplerConfig(candidates=60)), **kw)
+    settings = {"resolution": 128, "scenes_per_object": 1, "seed": 0,
+                "annotation": AnnotationConfig(sampler=SamplerConfig(candidates=60)), **kw}
+    return GenerateConfig(**settings)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -117,17 +118,33 @@ def test_broken_meshes_fail_alone(tmp_path):
     meshes = tmp_path / "meshes"
     meshes.mkdir()
     trimesh.creation.box((0.05, 0.04, 0.03)).export(meshes / "good.stl")
+    # Not watertight (one face of 320 missing) but fine: mass properties come from its hull.
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.03)
+    trimesh.Trimesh(sphere.vertices, sphere.faces[1:], process=False).export(meshes / "open.obj")
     (meshes / "empty.obj").write_text("")
     (meshes / "garbage.ply").write_bytes(b"ply\nformat nonsense\n")
+    (meshes / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\n"
+                                    "f 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    (meshes / "flat.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n")
+    trimesh.creation.box((1e-9, 1e-9, 1e-9)).export(meshes / "tiny.stl")
     out = tmp_path / "data"
     cfg = small_config(objects={"size_range_m": (0.06, 0.06)})
     summary = generate(str(meshes), out, cfg)
     status = {s.object: s.status for s in summary.scenes}
     assert status.pop("good") == "ok"
-    assert set(status.values()) == {"failed"}
+    assert status.pop("open") in ("ok", "no_grasps")
+    assert status == dict.fromkeys(("empty", "garbage", "nan", "flat", "tiny"), "failed")
     for s in summary.failed:
-        assert str(meshes) in s.error
-    assert [sc.name for sc in JacquardDataset(out)] == ["0_good"]
+        if s.status == "failed":
+            assert str(meshes / s.object) in s.error, s.error
+    assert "0_good" in [sc.name for sc in JacquardDataset(out)]
+
+
+def test_settling_time_limit_fails_the_scene_only(tmp_path):
+    cfg = small_config(settle={"max_sim_time": 0.01}, scenes_per_object=2)
+    summary = generate("builtin:1", tmp_path / "d", cfg)
+    assert [s.status for s in summary.scenes] == ["failed", "failed"]
+    assert all("did not come to rest" in s.error for s in summary.scenes)
 
 
 def test_cli_exit_code_reports_partial_failure(tmp_path):

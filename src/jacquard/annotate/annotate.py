@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from jacquard.annotate.dedup import DedupConfig, deduplicate
-from jacquard.annotate.sampler import SamplerConfig, sample_candidates
+from jacquard.annotate.sampler import SamplerConfig, draw_candidates
 from jacquard.camera import Camera
 from jacquard.grasp import Grasp, GraspPose
 from jacquard.objects.types import PreparedObject
@@ -30,6 +30,11 @@ class AnnotationConfig(BaseModel):
     sampler: SamplerConfig = Field(default_factory=SamplerConfig)
     dedup: DedupConfig = Field(default_factory=DedupConfig)
     first_jaw_m: float = Field(0.02, gt=0, description="jaw size of pass 1 (the paper's 2 cm)")
+    chunk: int = Field(250, ge=1, description="pass 1 tries candidates in chunks of this many")
+    min_new_positions: int = Field(3, ge=1, description="a chunk finding fewer new positions is stale")
+    stale_chunks: int = Field(
+        2, ge=0, description="stop pass 1 after this many stale chunks in a row (0: try every candidate)"
+    )
     threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")
 
 
@@ -79,17 +84,30 @@ def annotate_scene(
     sizes = sorted(gripper.jaw_sizes)
     first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
 
-    candidates = sample_candidates(camera, depth, mask, config.sampler, rng)
+    candidates = draw_candidates(camera, depth, mask, config.sampler, rng)
     located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
-    # Pass 1: every candidate with the first jaw size.
-    results = run_trials(scene, [p for _, p in located], physics=physics, gripper=gripper, trial=trial,
+    # Pass 1: candidates with the first jaw size, chunk by chunk until no new position turns up.
+    # Greedy dedup in input order makes the positions of a prefix a prefix of the positions, so
+    # stopping early changes only how many positions are found, never which ones come first.
+    results: list = []
+    good: list[tuple[Grasp, GraspPose]] = []
+    kept: list[tuple[Grasp, GraspPose]] = []
+    stale = 0
+    for start in range(0, len(located), config.chunk):
+        part = located[start : start + config.chunk]
+        out = run_trials(scene, [p for _, p in part], physics=physics, gripper=gripper, trial=trial,
                          jaw=first, nthread=config.threads)
-    good = [(g, p) for (g, p), r in zip(located, results, strict=True) if r.success]
+        results += out
+        good += [(g, p) for (g, p), r in zip(part, out, strict=True) if r.success]
+        before = len(kept)
+        # Near-duplicates go before pass 2, so they cost no more trials.
+        kept = [good[i] for i in deduplicate([g for g, _ in good], config.dedup, camera.width)]
+        stale = stale + 1 if len(kept) - before < config.min_new_positions else 0
+        if config.stale_chunks and stale >= config.stale_chunks:
+            break
     reasons: dict[str, int] = {}
     for r in results:
         reasons[r.reason.value] = reasons.get(r.reason.value, 0) + 1
-    # Near-duplicates go before pass 2, so they cost no more trials.
-    kept = [good[i] for i in deduplicate([g for g, _ in good], config.dedup, camera.width)]
 
     # Pass 2: each kept position with every other jaw size.
     others = [s for s in sizes if s != first]
@@ -112,6 +130,7 @@ def annotate_scene(
     stats = {
         "candidates": len(candidates),
         "located": len(located),
+        "pass1_tried": len(results),
         "pass1_outcomes": dict(sorted(reasons.items())),
         "pass1_successes": len(good),
         "positions": len(kept),

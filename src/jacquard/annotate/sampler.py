@@ -16,6 +16,7 @@ candidate's centre (``px = m · f / z``). Deterministic for a given ``numpy.rand
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -38,6 +39,10 @@ class SamplerConfig(BaseModel):
     antipodal_cos: float = Field(0.8, ge=0, le=1, description="|cos| between opposing edge normals")
     max_pairs: int = Field(20000, ge=1, description="edge pixels paired at most (subsampled)")
     jaw_m: float = Field(0.02, gt=0, description="jaw size of the candidates (the 2 cm first pass)")
+    strategy: Literal["edges", "uniform"] = Field(
+        "edges", description="edges: the aligned-edge density; uniform: centres uniform over the image "
+        "(the baseline of benchmarks/bench_sampling.py)"
+    )
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,14 @@ def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, confi
     if n_uniform:
         out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True)
     return out
+
+
+def draw_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
+                    rng: np.random.Generator) -> list[Grasp]:
+    """Candidates by the configured strategy."""
+    if config.strategy == "uniform":
+        return sample_uniform(camera, depth, config, rng)
+    return sample_candidates(camera, depth, mask, config, rng)
 
 
 def sample_uniform(camera: Camera, depth: np.ndarray, config: SamplerConfig, rng: np.random.Generator,
