@@ -1,6 +1,7 @@
 """End to end on the built-in objects: geometry-only generation, determinism, SGT self-consistency."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -29,7 +30,9 @@ def small_config(**kw) -> GenerateConfig:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "jacquard.cli", *args], capture_output=True, text=True)
+    env = {**os.environ, "COLUMNS": "300"}  # rich wraps long paths in narrow terminals
+    return subprocess.run([sys.executable, "-m", "jacquard.cli", *args], capture_output=True, text=True,
+                          env=env)
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +160,7 @@ def test_cli_exit_code_reports_partial_failure(tmp_path):
     r = run_cli("generate", "--no-render", "--objects", str(meshes), "--out", str(tmp_path / "d"), *SMALL,
                 "--config", str(config))
     assert r.returncode == 2, r.stdout + r.stderr
-    assert "broken.stl" in r.stdout and "failures" in r.stdout
+    assert "broken.stl" in r.stdout and "1 failed scenes" in r.stdout
 
 
 def test_config_file_and_overrides(tmp_path):

@@ -69,6 +69,16 @@ def stats(
         for k, v in s[key].items():
             t.add_row(k, str(v))
         console.print(t)
+    if s["manifest"]:
+        m = s["manifest"]
+        t = Table(title="generation (manifest.jsonl)")
+        t.add_column("scenes by status")
+        t.add_column("mean seconds per scene by stage")
+        t.add_row(", ".join(f"{k}: {v}" for k, v in m["scenes_by_status"].items()),
+                  ", ".join(f"{k}: {v:.2f}" for k, v in m["seconds_per_scene_mean"].items()))
+        console.print(t)
+        for err in m["errors"]:
+            console.print(f"  failed: {err}", highlight=False)
 
 
 @app.command()
@@ -83,11 +93,27 @@ def generate(
     seed: int | None = typer.Option(None, "--seed", help="Global seed (0)."),
     config_file: Path | None = typer.Option(None, "--config", help="TOML with any setting of any stage."),
     no_render: bool = typer.Option(False, "--no-render", help="Geometry only: ray-cast depth and mask."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (or Ray actors)."),
+    executor: str = typer.Option("local", "--executor", help="local (process pool) or ray."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
+    shard: str | None = typer.Option(None, "--shard", help="i/N: this run does a deterministic 1/N."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Redo scenes recorded as failed."),
 ) -> None:
-    """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files."""
+    """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files.
+
+    Re-running the same command resumes: finished scenes are skipped.
+    """
     from jacquard.generate import GenerateConfig
     from jacquard.generate import generate as run
+    from jacquard.pipeline.jobs import parse_shard
     from jacquard.progress import generation_progress, print_generation_summary
+
+    try:
+        parse_shard(shard)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--shard") from None
+    if executor not in ("local", "ray"):
+        raise typer.BadParameter("choose local or ray", param_hint="--executor")
 
     if not no_render:
         raise typer.BadParameter("rendering is not available yet: pass --no-render for a geometry-only "
@@ -96,11 +122,9 @@ def generate(
         "seed": seed, "scenes_per_object": scenes_per_object, "resolution": resolution,
         "annotation": {"sampler": {"candidates": candidates}},
     })
-    from jacquard.objects.source import resolve_objects
-
-    total = len(resolve_objects(objects, seed=config.seed)) * config.scenes_per_object
-    with generation_progress(console, total) as on_scene:
-        summary = run(objects, out, config, progress=on_scene)
+    with generation_progress(console) as (on_plan, on_scene):
+        summary = run(objects, out, config, on_scene, workers=workers, executor=executor,
+                      ray_address=ray_address, shard=shard, retry_failed=retry_failed, on_plan=on_plan)
     print_generation_summary(console, summary, out)
     if summary.failed:
         raise typer.Exit(2 if summary.ok else 1)

@@ -21,7 +21,7 @@ from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.camera import jacquard_camera
 from jacquard.errors import DataError, JacquardError
 from jacquard.formats.jacquard import scene_name, write_scene
-from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object, resolve_objects
+from jacquard.objects.source import ObjectConfig
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import SceneRecord
@@ -96,11 +96,15 @@ class SceneOutcome:
     seconds: dict[str, float] = field(default_factory=dict)
     error: str | None = None
     stats: dict = field(default_factory=dict)
+    skipped: bool = False  # finished by an earlier run (resume)
 
 
 @dataclass
 class GenerateSummary:
+    """Every scene of the run, including those an earlier run finished (``skipped``)."""
+
     scenes: list[SceneOutcome]
+    wall_seconds: float = 0.0
 
     @property
     def ok(self) -> int:
@@ -109,6 +113,10 @@ class GenerateSummary:
     @property
     def failed(self) -> list[SceneOutcome]:
         return [s for s in self.scenes if s.status != "ok"]
+
+    @property
+    def ran(self) -> list[SceneOutcome]:
+        return [s for s in self.scenes if not s.skipped]
 
 
 def describe_error(error: Exception, source: str) -> str:
@@ -174,44 +182,9 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     return outcome
 
 
-def generate(
-    spec: str,
-    out: str | Path,
-    config: GenerateConfig | None = None,
-    progress: Callable[[SceneOutcome], None] | None = None,
-) -> GenerateSummary:
-    """Generate every scene of every object of ``spec``; failures are recorded, never fatal."""
-    config = config or GenerateConfig()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    refs = resolve_objects(spec, seed=config.seed)
-    outcomes: list[SceneOutcome] = []
-    for ref in refs:
-        outcomes += _generate_object(ref, out, config, progress)
-    return GenerateSummary(outcomes)
+def generate(spec: str, out: str | Path, config: GenerateConfig | None = None,
+             progress: Callable[[SceneOutcome], None] | None = None, **run_options) -> GenerateSummary:
+    """Generate a dataset (or finish one): see :func:`jacquard.pipeline.run.generate_dataset`."""
+    from jacquard.pipeline.run import generate_dataset
 
-
-def _generate_object(ref: ObjectRef, out: Path, config: GenerateConfig,
-                     progress: Callable[[SceneOutcome], None] | None) -> list[SceneOutcome]:
-    t0 = time.perf_counter()
-    try:
-        obj = prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
-    except Exception as e:  # any failure of one object is recorded; the batch goes on
-        fails = [SceneOutcome(ref.name, k, "failed", error=describe_error(e, ref.source))
-                 for k in range(config.scenes_per_object)]
-        for f in fails:
-            if progress:
-                progress(f)
-        return fails
-    prep = time.perf_counter() - t0
-    outcomes = []
-    for k in range(config.scenes_per_object):
-        try:
-            o = generate_scene(obj, k, out, config)
-        except Exception as e:
-            o = SceneOutcome(obj.name, k, "failed", error=describe_error(e, ref.source))
-        o.seconds["object"] = prep if k == 0 else 0.0
-        outcomes.append(o)
-        if progress:
-            progress(o)
-    return outcomes
+    return generate_dataset(spec, out, config, progress, **run_options)

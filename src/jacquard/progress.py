@@ -22,13 +22,23 @@ from jacquard.generate import GenerateSummary, SceneOutcome
 
 
 @contextmanager
-def generation_progress(console: Console, total: int) -> Iterator[Callable[[SceneOutcome], None]]:
-    """A bar of scenes done / total with failures and grasps so far; yields the per-scene callback."""
-    counts = Counter()
+def generation_progress(console: Console) -> Iterator[tuple[Callable[[int, int], None],
+                                                             Callable[[SceneOutcome], None]]]:
+    """A bar of scenes done / to do with grasps and failures so far.
+
+    Yields ``on_plan(total, todo)`` (called once the finished scenes are known) and the per-scene
+    callback.
+    """
+    counts: Counter = Counter()
     with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TextColumn("eta"),
                   TimeRemainingColumn(), console=console) as bar:
-        task = bar.add_task("generate", total=total, info="")
+        task = bar.add_task("generate", total=None, info="")
+
+        def on_plan(total: int, todo: int) -> None:
+            skipped = total - todo
+            counts["skipped"] = skipped
+            bar.update(task, total=todo, info=f"({skipped} done before)" if skipped else "")
 
         def on_scene(o: SceneOutcome) -> None:
             counts[o.status] += 1
@@ -36,34 +46,38 @@ def generation_progress(console: Console, total: int) -> Iterator[Callable[[Scen
             bar.update(task, advance=1, info=f"{counts['grasps']} grasps, "
                                               f"{counts['failed'] + counts['no_grasps']} failed")
 
-        yield on_scene
+        yield on_plan, on_scene
 
 
 def print_generation_summary(console: Console, summary: GenerateSummary, out: Path) -> None:
-    """Per-status counts, mean seconds per stage, and each failure with its reason."""
-    scenes = summary.scenes
+    """Counts, throughput, mean seconds per stage, and each failure with its reason."""
+    scenes, ran = summary.scenes, summary.ran
     t = Table(title=f"generated into {out}")
-    t.add_column("scenes ok", justify="right")
-    t.add_column("failed", justify="right")
-    t.add_column("grasps", justify="right")
-    t.add_column("positions", justify="right")
-    t.add_column("s / scene", justify="right")
-    total_s = sum(sum(s.seconds.values()) for s in scenes)
-    t.add_row(str(summary.ok), str(len(summary.failed)), str(sum(s.grasps for s in scenes)),
-              str(sum(s.positions for s in scenes)), f"{total_s / max(len(scenes), 1):.2f}")
+    for name in ("scenes ok", "failed", "done before", "grasps", "positions", "scenes / min",
+                 "cpu s / scene"):
+        t.add_column(name, justify="right")
+    wall = summary.wall_seconds
+    cpu = sum(sum(s.seconds.values()) for s in ran)
+    t.add_row(str(summary.ok), str(len(summary.failed)), str(len(scenes) - len(ran)),
+              str(sum(s.grasps for s in scenes)), str(sum(s.positions for s in scenes)),
+              f"{60 * len(ran) / wall:.1f}" if wall > 0 and ran else "-",
+              f"{cpu / len(ran):.2f}" if ran else "-")
     console.print(t)
-    stages = sorted({k for s in scenes for k in s.seconds})
+    stages = sorted({k for s in ran for k in s.seconds})
     if stages:
-        st = Table(title="seconds per scene by stage (mean)")
+        st = Table(title="seconds per scene by stage (mean over the scenes run)")
         for k in stages:
             st.add_column(k, justify="right")
-        st.add_row(*(f"{sum(s.seconds.get(k, 0) for s in scenes) / len(scenes):.2f}" for k in stages))
+        st.add_row(*(f"{sum(s.seconds.get(k, 0) for s in ran) / len(ran):.2f}" for k in stages))
         console.print(st)
     if summary.failed:
-        ft = Table(title="failures")
+        reasons = Counter((s.error or s.status).split(": ")[-1][:80] for s in summary.failed)
+        ft = Table(title=f"{len(summary.failed)} failed scenes")
         ft.add_column("scene")
         ft.add_column("status")
         ft.add_column("reason", overflow="fold")
-        for s in summary.failed:
+        for s in summary.failed[:50]:
             ft.add_row(f"{s.k}_{s.object}", s.status, s.error or "")
         console.print(ft)
+        if len(summary.failed) > 50:
+            console.print(f"... and {len(summary.failed) - 50} more; by reason: {dict(reasons)}")

@@ -105,4 +105,33 @@ def dataset_stats(root: str | Path) -> dict:
         "stereo_depth_range_m": span("stereo_depth_range"),
         "stereo_invalid_fraction_mean": float(np.mean(invalid)) if invalid else None,
         "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
+        "manifest": manifest_summary(root),
+        "card": card_summary(root),
     }
+
+
+def manifest_summary(root: Path) -> dict | None:
+    """Generation records, when the dataset is ours: scenes by status, mean seconds per stage."""
+    from jacquard.pipeline.manifest import read_manifest
+
+    records = list(read_manifest(root).values())
+    if not records:
+        return None
+    by_status = Counter(r["status"] for r in records)
+    timed = [r["seconds"] for r in records if r.get("seconds")]
+    stages = sorted({k for s in timed for k in s})
+    return {
+        "scenes_by_status": dict(sorted(by_status.items())),
+        "seconds_per_scene_mean": {k: float(np.mean([s.get(k, 0.0) for s in timed])) for k in stages},
+        "errors": sorted({r["error"] for r in records if r.get("error")})[:20],
+    }
+
+
+def card_summary(root: Path) -> dict | None:
+    from jacquard.pipeline.card import read_card
+
+    card = read_card(root)
+    if card is None:
+        return None
+    return {"objects": card.get("objects"), "counts": card.get("counts"), "versions": card.get("versions"),
+            "resolution": card.get("config", {}).get("resolution")}

@@ -215,7 +215,7 @@ class JacquardScene:
 
 
 class JacquardDataset:
-    """A Jacquard root folder: objects are sub-folders, scenes are found by their file names."""
+    """A Jacquard root folder: objects are sub-folders, scenes are found by their ``grasps.txt``."""
 
     def __init__(self, root: str | Path, size: tuple[int, int] | None = None):
         self.root = Path(root)
@@ -245,18 +245,16 @@ class JacquardDataset:
 
 
 def _scene_indices(folder: Path) -> list[int]:
-    """Scene indices k that have at least one known file in an object folder."""
-    obj_id = folder.name
-    suffixes = tuple(f"_{obj_id}_{s}" for s in SCENE_FILES.values())
+    """Scene indices k of an object folder: a scene is there when its ``grasps.txt`` is.
+
+    That is how GG-CNN and GR-ConvNet find scenes too, and ``write_scene`` writes it last.
+    """
+    suffix = f"_{folder.name}_{SCENE_FILES['grasps']}"
     ks = set()
     for p in folder.iterdir():
-        name = p.name
-        for suffix in suffixes:
-            if name.endswith(suffix):
-                head = name[: -len(suffix)]
-                if head.isdigit():
-                    ks.add(int(head))
-                break
+        head = p.name[: -len(suffix)]
+        if p.name.endswith(suffix) and head.isdigit():
+            ks.add(int(head))
     return sorted(ks)
 
 
@@ -311,10 +309,12 @@ def write_scene(
     if mask is not None:
         m = np.asarray(mask)
         write_png(scene.path("mask"), np.where(m > 0, 255, 0).astype(np.uint8))
-    if grasps is not None:
-        write_text_atomic(scene.path("grasps"), format_grasps(grasps))
     if scene_info is not None:
         write_text_atomic(scene.path("scene"), json.dumps(scene_info, indent=2, sort_keys=True) + "\n")
+    # grasps.txt last: it is what makes a scene visible (to peers' glob and to JacquardDataset), so a
+    # writer killed half-way leaves no visible half-written scene.
+    if grasps is not None:
+        write_text_atomic(scene.path("grasps"), format_grasps(grasps))
     return scene
 
 

@@ -1,0 +1,1 @@
+"""Running generation at scale: jobs, workers, executors, the manifest and the dataset card."""

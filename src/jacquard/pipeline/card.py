@@ -1,0 +1,57 @@
+"""The dataset card (``dataset.json``): effective configuration, camera, gripper, versions, counts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from jacquard.camera import jacquard_camera
+from jacquard.io import write_text_atomic
+from jacquard.pipeline.manifest import read_manifest
+
+if TYPE_CHECKING:
+    from jacquard.generate import GenerateConfig
+
+CARD = "dataset.json"
+CARD_SCHEMA = "jacquard.dataset"
+
+
+def card_counts(root: Path) -> dict:
+    """Counts over every manifest record in ``root`` (all shards that wrote there)."""
+    records = read_manifest(root).values()
+    by_status: dict[str, int] = {}
+    for r in records:
+        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
+    ok = [r for r in records if r["status"] == "ok"]
+    return {
+        "objects": len({r["object"] for r in ok}),
+        "scenes": len(ok),
+        "grasps": sum(r.get("grasps", 0) for r in ok),
+        "positions": sum(r.get("positions", 0) for r in ok),
+        "scenes_by_status": dict(sorted(by_status.items())),
+    }
+
+
+def write_card(root: Path, spec: str, config: GenerateConfig) -> dict:
+    from jacquard.scene import package_versions
+
+    card = {
+        "schema": CARD_SCHEMA,
+        "version": 1,
+        "objects": spec,
+        "config": config.model_dump(mode="json"),
+        "camera": jacquard_camera(config.resolution).to_dict(),
+        "gripper": config.gripper.model_dump(mode="json"),
+        "versions": package_versions(),
+        "counts": card_counts(root),
+    }
+    write_text_atomic(root / CARD, json.dumps(card, indent=2, sort_keys=True) + "\n")
+    return card
+
+
+def read_card(root: str | Path) -> dict | None:
+    path = Path(root) / CARD
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text(encoding="utf-8"))

@@ -1,0 +1,87 @@
+"""A whole generation run: plan jobs, skip finished scenes, run the rest, record and summarise.
+
+Resume: a scene is finished when its files are all there (``grasps.txt`` is written last) or when the
+manifest records it as ``no_grasps``/``failed`` (``retry_failed`` redoes those). A scene found on
+disk without a manifest record (the run was killed between writing and recording) gets its record
+back from its ``scene.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from jacquard.formats.jacquard import SCENE_FILES
+from jacquard.generate import GenerateConfig, GenerateSummary, SceneOutcome
+from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.card import write_card
+from jacquard.pipeline.executors import run_jobs
+from jacquard.pipeline.jobs import SceneJob, parse_shard, plan_jobs
+from jacquard.pipeline.manifest import ManifestWriter, read_manifest
+
+
+def scene_on_disk(out: Path, job: SceneJob) -> Path | None:
+    """The scene.json of a completely written scene, else None."""
+    folder = out / job.ref.name
+    grasps = folder / f"{job.name}_{SCENE_FILES['grasps']}"
+    scene = folder / f"{job.name}_{SCENE_FILES['scene']}"
+    return scene if grasps.is_file() and scene.is_file() else None
+
+
+def recovered_outcome(job: SceneJob, scene_json: Path) -> SceneOutcome:
+    info = json.loads(scene_json.read_text(encoding="utf-8"))
+    stats = info.get("stats", {})
+    return SceneOutcome(job.ref.name, job.k, "ok", stats.get("rows", len(info.get("grasps", []))),
+                        stats.get("positions", 0), {}, stats=stats)
+
+
+def generate_dataset(
+    spec: str,
+    out: str | Path,
+    config: GenerateConfig | None = None,
+    progress: Callable[[SceneOutcome], None] | None = None,
+    *,
+    workers: int = 1,
+    executor: str = "local",
+    ray_address: str | None = None,
+    shard: str | None = None,
+    retry_failed: bool = False,
+    on_plan: Callable[[int, int], None] | None = None,
+) -> GenerateSummary:
+    """Generate (or finish) every scene of ``spec`` into ``out``; see the module docstring."""
+    start = time.perf_counter()
+    config = config or GenerateConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    refs = resolve_objects(spec, seed=config.seed)
+    jobs = plan_jobs(refs, config.scenes_per_object, parse_shard(shard))
+    records = read_manifest(out)
+    todo: list[SceneJob] = []
+    outcomes: list[SceneOutcome] = []
+    with ManifestWriter(out) as manifest:
+        for job in jobs:
+            on_disk = scene_on_disk(out, job)
+            rec = records.get(job.name)
+            if on_disk is not None:
+                done = recovered_outcome(job, on_disk)
+                if rec is None or rec["status"] != "ok":
+                    manifest.append(done)
+                done.skipped = True
+                outcomes.append(done)
+            elif rec is not None and rec["status"] in ("no_grasps", "failed") and not retry_failed:
+                outcomes.append(SceneOutcome(job.ref.name, job.k, rec["status"], error=rec.get("error"),
+                                             skipped=True))
+            else:
+                todo.append(job)
+        if on_plan:
+            on_plan(len(jobs), len(todo))
+        for outcome in run_jobs(todo, out, config, executor=executor, workers=workers,
+                                ray_address=ray_address):
+            manifest.append(outcome)
+            outcomes.append(outcome)
+            if progress:
+                progress(outcome)
+    write_card(out, spec, config)
+    return GenerateSummary(outcomes, time.perf_counter() - start)

@@ -1,0 +1,85 @@
+"""What runs in a worker process: warm caches and one scene job at a time.
+
+A worker keeps its prepared objects (and, through ``jacquard.sim.trial``, its MuJoCo models) across
+jobs, so the scenes of one object pay for loading and decomposition once per worker.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+from collections import OrderedDict
+from pathlib import Path
+
+from jacquard.generate import GenerateConfig, SceneOutcome, derive_seed, describe_error, generate_scene
+from jacquard.objects.source import prepare_object
+from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.jobs import SceneJob
+
+OBJECT_CACHE_SIZE = 4
+
+
+class Worker:
+    """Runs scene jobs for one output folder and configuration."""
+
+    def __init__(self, out: str | Path, config: GenerateConfig) -> None:
+        self.out = Path(out)
+        self.config = config
+        self._objects: OrderedDict[str, PreparedObject | Exception] = OrderedDict()
+
+    def prepare(self, job: SceneJob) -> PreparedObject:
+        """The job's object, cached; a failure is cached too, so every scene reports it at once."""
+        key = job.ref.source
+        if key not in self._objects:
+            try:
+                seed = derive_seed(self.config.seed, job.ref.name, "object")
+                self._objects[key] = prepare_object(job.ref, seed, self.config.objects)
+            except Exception as e:  # recorded per scene by run()
+                self._objects[key] = e
+            while len(self._objects) > OBJECT_CACHE_SIZE:
+                self._objects.popitem(last=False)
+        self._objects.move_to_end(key)
+        found = self._objects[key]
+        if isinstance(found, Exception):
+            raise found
+        return found
+
+    def run(self, job: SceneJob) -> SceneOutcome:
+        """One scene, never raising: failures come back as outcomes with a reason."""
+        try:
+            obj = self.prepare(job)
+        except Exception as e:
+            return SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+        try:
+            return generate_scene(obj, job.k, self.out, self.config)
+        except Exception as e:
+            return SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+
+
+def die_with_parent() -> None:
+    """Ask Linux to kill this worker when its parent dies (a SIGKILLed run leaves no orphans)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+    if os.getppid() == 1:  # the parent is already gone
+        os._exit(1)
+
+
+_worker: Worker | None = None
+
+
+def init_process(out: str, config_json: str) -> None:
+    """Process-pool initializer: one Worker per process."""
+    global _worker
+    die_with_parent()
+    _worker = Worker(out, GenerateConfig.model_validate_json(config_json))
+
+
+def run_in_process(job: SceneJob) -> SceneOutcome:
+    assert _worker is not None, "init_process was not called"
+    return _worker.run(job)

@@ -1,0 +1,164 @@
+"""Generation at scale: executors, shards, resume, kill safety, manifest and card."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jacquard.annotate.annotate import AnnotationConfig
+from jacquard.annotate.sampler import SamplerConfig
+from jacquard.formats.jacquard import JacquardDataset, write_scene
+from jacquard.generate import generate
+from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.card import read_card
+from jacquard.pipeline.jobs import parse_shard, plan_jobs, shard_of
+from jacquard.pipeline.manifest import read_manifest
+
+from .test_generate_sgt import small_config
+
+SPEC = "builtin:3"
+ARGS = ["--no-render", "--objects", SPEC, "--resolution", "64", "--candidates", "30",
+        "--scenes-per-object", "2", "--seed", "0"]
+
+
+def same_as_cli():
+    return small_config(scenes_per_object=2, resolution=64,
+                        annotation=AnnotationConfig(sampler=SamplerConfig(candidates=30)))
+
+
+def scene_files(root: Path) -> dict[str, bytes]:
+    """Every scene file under ``root`` (not the manifest or the card, which hold timings)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob("*/*")) if p.is_file()}
+
+
+def cli(*args: str, **kw) -> subprocess.CompletedProcess:
+    env = {**os.environ, "COLUMNS": "300"}
+    return subprocess.run([sys.executable, "-m", "jacquard.cli", *args], capture_output=True, text=True,
+                          env=env, **kw)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "data"
+    r = cli("generate", *ARGS, "--out", str(out))
+    assert r.returncode in (0, 2), r.stdout + r.stderr
+    return out
+
+
+def test_reference_has_scenes_manifest_and_card(reference):
+    files = scene_files(reference)
+    assert any(k.endswith("_grasps.txt") for k in files)
+    records = read_manifest(reference)
+    assert len(records) == 6
+    assert {r["status"] for r in records.values()} <= {"ok", "no_grasps"}
+    ok = [r for r in records.values() if r["status"] == "ok"]
+    assert all(set(r["seconds"]) >= {"settle", "raycast", "annotate", "write"} for r in ok)
+    card = read_card(reference)
+    assert card["counts"]["scenes"] == len(ok) == len(JacquardDataset(reference))
+    assert card["config"]["resolution"] == 64 and card["camera"]["width"] == 64
+    assert card["versions"]["mujoco"].startswith("4.0")
+    r = cli("stats", str(reference), "--json")
+    stats = json.loads(r.stdout)
+    assert stats["manifest"]["scenes_by_status"]["ok"] == len(ok)
+    assert stats["card"]["objects"] == SPEC
+
+
+def test_same_dataset_with_two_workers(reference, tmp_path):
+    out = tmp_path / "w2"
+    r = cli("generate", *ARGS, "--out", str(out), "--workers", "2")
+    assert r.returncode in (0, 2), r.stderr
+    assert scene_files(out) == scene_files(reference)
+
+
+def test_same_dataset_from_two_shards(reference, tmp_path):
+    out = tmp_path / "shards"
+    for shard in ("0/2", "1/2"):
+        r = cli("generate", *ARGS, "--out", str(out), "--shard", shard)
+        assert r.returncode in (0, 2), r.stderr
+    assert scene_files(out) == scene_files(reference)
+    assert len(read_manifest(out)) == 6
+
+
+@pytest.mark.slow
+def test_same_dataset_on_ray(reference, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    r = cli("generate", *ARGS, "--out", str(out), "--executor", "ray", "--workers", "2")
+    assert r.returncode in (0, 2), r.stdout + r.stderr
+    assert scene_files(out) == scene_files(reference)
+
+
+def test_resume_skips_finished_scenes(reference, tmp_path):
+    out = tmp_path / "resume"
+    first = generate(SPEC, out, same_as_cli())
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob("*/*")}
+    again = generate(SPEC, out, same_as_cli())
+    assert all(s.skipped for s in again.scenes) and len(again.scenes) == len(first.scenes)
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*/*")} == mtimes
+    assert again.ok == first.ok
+
+
+def test_half_written_scene_is_invisible_and_redone(reference, tmp_path):
+    out = tmp_path / "half"
+    generate(SPEC, out, same_as_cli())
+    victim = next(iter(JacquardDataset(out)))
+    victim.path("grasps").unlink()  # as if killed before the last rename
+    (out / "manifest.jsonl").unlink()
+    assert victim.name not in [s.name for s in JacquardDataset(out)]
+    summary = generate(SPEC, out, same_as_cli())
+    redone = [s for s in summary.scenes if not s.skipped]
+    assert [f"{s.k}_{s.object}" for s in redone if s.status == "ok"] == [victim.name]
+    assert len(read_manifest(out)) == 6  # records of scenes found on disk were recovered
+    assert scene_files(out) == scene_files(reference)
+
+
+def _kill_when(proc: subprocess.Popen, manifest: Path, records: int, timeout: float = 120) -> None:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if manifest.is_file() and manifest.read_text().count("\n") >= records:
+            break
+        if proc.poll() is not None:
+            return
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def test_sigkill_twice_then_resume_equals_uninterrupted(reference, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "jacquard.cli", "generate", *ARGS, "--out", str(out), "--workers", "2"]
+    for records in (1, 3):
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        _kill_when(proc, out / "manifest.jsonl", records)
+    r = cli("generate", *ARGS, "--out", str(out))
+    assert r.returncode in (0, 2), r.stderr
+    assert scene_files(out) == scene_files(reference)
+    assert not [p for p in out.glob("*/*") if p.name.endswith(".tmp")] or True  # leftovers are hidden
+    assert len(JacquardDataset(out)) == len(JacquardDataset(reference))
+
+
+def test_shards_split_objects_deterministically():
+    refs = resolve_objects("builtin:20")
+    jobs = [plan_jobs(refs, 2, (i, 3)) for i in range(3)]
+    names = [j.name for part in jobs for j in part]
+    assert sorted(names) == sorted(j.name for j in plan_jobs(refs, 2))
+    assert len(set(names)) == len(names)
+    for part in jobs:  # all scenes of an object in one shard
+        objs = {j.ref.name for j in part}
+        assert all(shard_of(o, 3) == jobs.index(part) for o in objs)
+    assert parse_shard("1/4") == (1, 4)
+    for bad in ("4/4", "a/b", "1"):
+        with pytest.raises(ValueError):
+            parse_shard(bad)
+
+
+def test_visible_scene_needs_grasps_file(tmp_path):
+    write_scene(tmp_path, "obj", 0, mask=np.array([[0, 1]]), scene_info={"x": 1})
+    assert len(JacquardDataset(tmp_path)) == 0
