@@ -12,6 +12,8 @@ from scipy.spatial import ConvexHull
 from jacquard.errors import JacquardError
 from jacquard.objects import (
     FAMILIES,
+    MIN_THICKNESS,
+    NOMINAL_LONGEST_SIDE,
     ObjectConfig,
     ObjectError,
     ObjectRef,
@@ -164,9 +166,11 @@ def test_builtin_families_and_names() -> None:
     assert refs[3].name == "builtin-0003-mug"
 
 
+@pytest.mark.parametrize("size", [None, 0.08, 0.9])
 @pytest.mark.parametrize("index", range(len(FAMILIES)))
-def test_builtin_shapes_are_convex_pieces_with_a_watertight_union(index: int) -> None:
-    shape = builtin_shape(index)
+def test_builtin_shapes_are_convex_pieces_with_a_watertight_union(index: int, size: float | None) -> None:
+    shape = builtin_shape(index, longest_side=size)
+    assert np.ptp(shape.mesh.vertices, axis=0).max() == pytest.approx(size or NOMINAL_LONGEST_SIDE, rel=1e-6)
     for piece in shape.pieces:
         _assert_convex_nondegenerate(piece)
     mesh = shape.mesh
@@ -187,6 +191,141 @@ def test_builtin_objects_need_no_decomposition(tmp_path: Path) -> None:
     assert obj.extra["hull_method"] == "builtin"
     assert len(obj.hulls) > 10
     assert not any(tmp_path.iterdir())
+
+
+# Graspable parts have absolute sizes (metres), whatever the longest side: checked on the geometry.
+GRIP = 0.08  # no graspable width above this: the 10 cm gripper must open around it with margin
+EPS = 1e-6
+
+
+def _sorted_extents(shape) -> np.ndarray:
+    return np.sort(np.ptp(shape.mesh.vertices, axis=0))
+
+
+def _in(value: float, lo: float, hi: float) -> bool:
+    return lo - EPS <= value <= hi + EPS
+
+
+def _check_box(shape, size: float) -> None:
+    t, w, _ = _sorted_extents(shape)
+    assert _in(t, 0.02, GRIP) and _in(w, 0.02, GRIP)  # lying on its widest face, w is horizontal
+
+
+def _check_cylinder(shape, size: float) -> None:
+    d = shape.dims["diameter"]
+    assert _in(d, 0.02, GRIP)
+    ext = np.ptp(shape.mesh.vertices, axis=0)
+    assert ext[0] == pytest.approx(d, abs=5e-5) and ext[1] == pytest.approx(d, abs=5e-5)
+
+
+def _check_superellipsoid(shape, size: float) -> None:
+    t, w, _ = _sorted_extents(shape)
+    assert _in(t, 0.03, GRIP) and _in(w, 0.03, GRIP)
+
+
+def _check_mug(shape, size: float) -> None:
+    assert _in(shape.dims["wall"], MIN_THICKNESS, 0.03)
+    handle = shape.dims["handle"]
+    assert _in(handle, 0.01 if size >= 0.08 else MIN_THICKNESS, 0.03)
+    v = shape.mesh.vertices
+    if size <= 0.25:  # a cup
+        assert _in(shape.dims["base"], MIN_THICKNESS, 0.03)
+    else:  # a basket: the bail's apex is the top, right over the axis and the centre of mass
+        top = v[v[:, 2] > v[:, 2].max() - 1e-3]
+        assert np.abs(top[:, :2]).max() <= handle / 2 + 0.01
+        com = shape.mesh.center_mass
+        assert np.hypot(*com[:2]) < 0.01 and com[2] < v[:, 2].min() + 0.35 * np.ptp(v[:, 2])
+    # The handle lies in the xz plane: graspable across it, along y.
+    assert any(abs(np.ptp(p[:, 1]) - handle) < 5e-5 for p in shape.pieces)
+
+
+def _check_ring(shape, size: float) -> None:
+    t = np.ptp(shape.mesh.vertices[:, 2])  # lying flat: the tube is the thickness
+    assert t == pytest.approx(shape.dims["tube"], rel=1e-3)
+    assert _in(t, 0.01 if size >= 0.08 else MIN_THICKNESS, 0.04)
+    if size > 0.25:  # a spoke through the centre (of mass), no thicker than the tube
+        assert 0 < shape.dims["spoke"] <= t + EPS
+        assert shape.mesh.contains([[0.0, 0.0, 0.0]])[0]
+
+
+def _check_lumps(shape, size: float) -> None:
+    for piece in shape.pieces:
+        assert np.ptp(piece, axis=0).max() <= GRIP + EPS
+    assert shape.mesh.body_count == 1
+
+
+def _check_plate(shape, size: float) -> None:
+    t, w, _ = _sorted_extents(shape)
+    assert _in(t, 0.008 if size >= 0.08 else MIN_THICKNESS, 0.03)
+    assert _in(w, 0.03 if size >= 0.1 else 0.3 * size, GRIP)
+
+
+def _check_rod(shape, size: float) -> None:
+    d, _, _ = _sorted_extents(shape)
+    assert _in(d, max(0.01, size / 50), 0.05)
+
+
+def _check_profile(shape, size: float) -> None:
+    wall = shape.dims["wall"]
+    assert _in(wall, 0.01, 0.06)
+    for bar in shape.pieces:
+        assert np.sort(np.ptp(bar, axis=0))[0] == pytest.approx(wall, abs=5e-5)  # every bar is a wall
+    t, w, _ = _sorted_extents(shape)
+    assert _in(t, 0.03, GRIP) and _in(w, 0.03, GRIP)  # the whole section fits in the gripper
+
+
+CHECKS = {
+    "box": _check_box,
+    "cylinder": _check_cylinder,
+    "superellipsoid": _check_superellipsoid,
+    "mug": _check_mug,
+    "ring": _check_ring,
+    "lumps": _check_lumps,
+    "plate": _check_plate,
+    "rod": _check_rod,
+    "profile": _check_profile,
+}
+
+
+@pytest.mark.parametrize("size", [0.08, 0.9])
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_builtin_graspable_dimensions_are_absolute(family: str, size: float) -> None:
+    index = list(FAMILIES).index(family)
+    for seed in range(4):
+        shape = builtin_shape(index, seed, size)
+        assert shape.family == family and shape.longest_side == size
+        assert np.ptp(shape.mesh.vertices, axis=0).max() == pytest.approx(size, rel=1e-6)
+        CHECKS[family](shape, size)
+        # Nothing absurdly thin: every piece is at least 5 mm across in every direction.
+        for piece in shape.pieces:
+            q = piece - piece.mean(axis=0)
+            principal = np.ptp(q @ np.linalg.eigh(q.T @ q)[1], axis=0)
+            assert principal.min() >= MIN_THICKNESS * 0.95
+
+
+def test_builtin_thin_parts_do_not_grow_with_the_size() -> None:
+    small, large = builtin_shape(0, 3, 0.3), builtin_shape(0, 3, 0.9)  # a box: nothing capped at 0.3
+    assert small.dims == pytest.approx(large.dims)
+    assert np.allclose(_sorted_extents(small)[:2], _sorted_extents(large)[:2])
+    assert _sorted_extents(large)[2] == pytest.approx(0.9)
+
+
+def test_builtin_size_is_drawn_first_and_rebuilds_identically() -> None:
+    """prepare_object draws one uniform from the seed's stream (the size), then builds the shape at it:
+    the recorded size rebuilds the identical geometry, as a scene file does."""
+    for ref in resolve_objects("builtin:9", seed=2):
+        obj = prepare_object(ref, seed=11)
+        assert obj.extra["longest_side"] == np.random.default_rng(11).uniform(0.08, 0.90)
+        assert obj.extents.max() == pytest.approx(obj.extra["longest_side"], rel=1e-6)
+        assert obj.scale == 1.0 and obj.extra["hull_method"] == "builtin"
+        again = prepare_object(ref, longest_side=obj.extra["longest_side"])
+        assert again.hull_hash == obj.hull_hash
+        assert np.array_equal(again.mesh_vertices, obj.mesh_vertices)
+        shape = builtin_shape(ref.index, ref.seed, obj.extra["longest_side"])
+        assert shape.dims == builtin_shape(ref.index, ref.seed, obj.extra["longest_side"]).dims
+        assert obj.extra["translation"] == pytest.approx(
+            (obj.mesh_vertices - shape.mesh.vertices).mean(axis=0).tolist()
+        )
 
 
 # --- normalisation -------------------------------------------------------------------------------
@@ -232,8 +371,9 @@ def test_custom_size_range_and_mass_law() -> None:
 
 def test_scale_and_translation_map_source_to_object() -> None:
     ref = resolve_objects("builtin:3")[2]
-    raw = builtin_shape(2).mesh
+    raw = builtin_shape(2, longest_side=0.3).mesh  # a built-in is built at its size, never scaled
     obj = prepare_object(ref, longest_side=0.3)
+    assert obj.scale == 1.0
     mapped = obj.scale * raw.vertices + np.array(obj.extra["translation"])
     assert np.allclose(mapped, obj.mesh_vertices, atol=1e-12)
 

@@ -1,6 +1,13 @@
 """Objects: mesh loading, the built-in procedural set, normalisation, convex hulls, object sources."""
 
-from jacquard.objects.builtin import FAMILIES, BuiltinShape, builtin_name, builtin_shape
+from jacquard.objects.builtin import (
+    FAMILIES,
+    MIN_THICKNESS,
+    NOMINAL_LONGEST_SIDE,
+    BuiltinShape,
+    builtin_name,
+    builtin_shape,
+)
 from jacquard.objects.decompose import (
     CoacdParams,
     Decomposition,
@@ -26,6 +33,8 @@ __all__ = [
     "DEFAULT_BUILTIN_COUNT",
     "FAMILIES",
     "MESH_SUFFIXES",
+    "MIN_THICKNESS",
+    "NOMINAL_LONGEST_SIDE",
     "BuiltinShape",
     "CoacdParams",
     "Decomposition",

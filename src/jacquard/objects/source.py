@@ -178,10 +178,17 @@ def _safe_name(name: str) -> str:
 # --- preparing one object ------------------------------------------------------------------------
 
 
-def load_raw(ref: ObjectRef) -> tuple[trimesh.Trimesh, list[np.ndarray] | None]:
-    """The object's mesh in source units, and its exact convex pieces when it has them (built-ins)."""
+def load_raw(
+    ref: ObjectRef, longest_side: float | None = None
+) -> tuple[trimesh.Trimesh, list[np.ndarray] | None]:
+    """The object's mesh in source units, and its exact convex pieces when it has them (built-ins).
+
+    A built-in is built at ``longest_side`` metres (its graspable parts have absolute sizes, so it
+    is never rescaled; default :data:`~jacquard.objects.builtin.NOMINAL_LONGEST_SIDE`); other
+    sources ignore it.
+    """
     if ref.kind == "builtin":
-        shape = builtin_shape(ref.index, ref.seed)
+        shape = builtin_shape(ref.index, ref.seed, longest_side)
         return shape.mesh, shape.pieces
     if ref.path is None:
         raise ObjectError(ref.name, f"{ref.kind} object without a path")
@@ -200,19 +207,37 @@ def prepare_object(
 ) -> PreparedObject:
     """Load, normalise and decompose one object.
 
-    ``seed`` (or a generator) draws the size; pass ``longest_side`` (metres) instead to rebuild a
-    recorded object. The result's frame has its origin at the centre of mass and the source's
-    axes (ShapeNet models already upright); ``scale`` and ``extra["translation"]`` map the source
-    mesh as loaded to it: ``p = scale * p_source + translation``.
+    The size comes first: unless ``longest_side`` (metres) is given, to rebuild a recorded object,
+    exactly one number is drawn from ``seed`` (or from the generator passed), before anything is
+    loaded: ``longest_side = rng.uniform(*config.size_range_m)``. Nothing else uses that stream.
+
+    * A built-in is then built at that size (:func:`~jacquard.objects.builtin.builtin_shape`
+      with ``ref.index``, ``ref.seed`` and ``longest_side``): its graspable parts have absolute
+      sizes, so it is only centred, never scaled (``scale == 1``). The same ``(ref, longest_side)``
+      rebuilds the identical geometry and hull hash.
+    * Any other mesh is loaded, brought to a size-free canonical frame (bounding box centred,
+      longest side 1) where it is decomposed (so the hull cache serves every size), then scaled
+      to ``longest_side``.
+
+    The result's frame has its origin at the centre of mass and the source's axes (ShapeNet models
+    already upright); ``scale`` and ``extra["translation"]`` map the source mesh as loaded (for a
+    built-in: as built at this size) to it: ``p = scale * p_source + translation``.
     """
     config = config or ObjectConfig()
-    mesh, pieces = load_raw(ref)
-    offset, factor = canonical_frame(mesh.vertices)
-    canonical = trimesh.Trimesh((mesh.vertices + offset) * factor, mesh.faces, process=False)
-    if pieces is not None:
-        pieces_c = [(p + offset) * factor for p in pieces]
-        hulls_c, hull_method = clean_hulls(pieces_c, canonical.convex_hull.volume), "builtin"
+    if longest_side is None:
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        longest_side = draw_longest_side(rng, config.size_range_m)
+    longest_side = float(longest_side)
+    mesh, pieces = load_raw(ref, longest_side)
+    if ref.kind == "builtin" and pieces is not None:
+        lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+        scale, shift = 1.0, -(lo + hi) / 2.0
+        scaled = trimesh.Trimesh(mesh.vertices + shift, mesh.faces, process=False)
+        hulls = clean_hulls([p + shift for p in pieces], scaled.convex_hull.volume)
+        hull_method = "builtin"
     else:
+        offset, factor = canonical_frame(mesh.vertices)
+        canonical = trimesh.Trimesh((mesh.vertices + offset) * factor, mesh.faces, process=False)
         found = decompose_mesh(
             canonical,
             config.coacd_params(),
@@ -220,14 +245,12 @@ def prepare_object(
             time_limit_s=config.coacd_time_limit_s,
             name=ref.source,
         )
-        hulls_c, hull_method = found.hulls, found.method
+        hull_method = found.method
+        scale, shift = factor * longest_side, offset * factor * longest_side
+        scaled = trimesh.Trimesh(canonical.vertices * longest_side, canonical.faces, process=False)
+        hulls = [h * longest_side for h in found.hulls]
 
-    if longest_side is None:
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        longest_side = draw_longest_side(rng, config.size_range_m)
     mass = mass_from_size(longest_side, config.mass_law)
-    scaled = trimesh.Trimesh(canonical.vertices * longest_side, canonical.faces, process=False)
-    hulls = [h * longest_side for h in hulls_c]
     try:
         props = mass_properties(scaled, hulls).with_mass(mass)
     except ValueError as exc:
@@ -240,7 +263,7 @@ def prepare_object(
         mesh_vertices=scaled.vertices - com,
         mesh_faces=np.asarray(scaled.faces, dtype=np.int64),
         hulls=hulls,
-        scale=factor * longest_side,
+        scale=scale,
         mass=mass,
         com=np.zeros(3),
         inertia=props.inertia,
@@ -248,7 +271,7 @@ def prepare_object(
         extra={
             "ref": ref.to_dict(),
             "longest_side": longest_side,
-            "translation": (offset * factor * longest_side - com).tolist(),
+            "translation": (shift - com).tolist(),
             "volume": props.volume,
             "mass_method": props.method,
             "hull_method": hull_method,
