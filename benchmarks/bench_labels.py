@@ -26,6 +26,7 @@ import numpy as np
 
 from jacquard.annotate.sampler import SamplerConfig, sample_uniform
 from jacquard.formats.jacquard import JacquardDataset
+from jacquard.pipeline.manifest import MANIFEST
 from jacquard.predictions import Prediction
 from jacquard.scene import SceneRecord
 from jacquard.stats import dataset_stats
@@ -106,9 +107,10 @@ def main() -> None:
     if args.determinism:
         again = args.out / "again"
         r = cli(*gen_args, "--out", str(again))
-        files = sorted(p.relative_to(data) for p in data.rglob("*") if p.is_file())
+        # Every file but the manifest, which records timings.
+        files = sorted(p.relative_to(data) for p in data.rglob("*") if p.is_file() and p.name != MANIFEST)
         same = all(filecmp.cmp(data / f, again / f, shallow=False) for f in files)
-        print(f"\ndeterminism: {len(files)} files, identical in a second process: {same}")
+        print(f"\ndeterminism: {len(files)} files (scenes and card), identical in a second process: {same}")
 
 
 if __name__ == "__main__":

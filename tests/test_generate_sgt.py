@@ -24,7 +24,7 @@ SMALL = ["--resolution", "128", "--candidates", "60", "--scenes-per-object", "1"
 
 
 def small_config(**kw) -> GenerateConfig:
-    settings = {"resolution": 128, "scenes_per_object": 1, "seed": 0,
+    settings = {"resolution": 128, "scenes_per_object": 1, "seed": 0, "render": {"enabled": False},
                 "annotation": AnnotationConfig(sampler=SamplerConfig(candidates=60)), **kw}
     return GenerateConfig(**settings)
 

@@ -115,12 +115,10 @@ def generate(
     if executor not in ("local", "ray"):
         raise typer.BadParameter("choose local or ray", param_hint="--executor")
 
-    if not no_render:
-        raise typer.BadParameter("rendering is not available yet: pass --no-render for a geometry-only "
-                                 "dataset (ray-cast perfect depth and mask)", param_hint="--no-render")
     config = GenerateConfig.load(config_file, {
         "seed": seed, "scenes_per_object": scenes_per_object, "resolution": resolution,
         "annotation": {"sampler": {"candidates": candidates}},
+        "render": {"enabled": False if no_render else None},
     })
     with generation_progress(console) as (on_plan, on_scene):
         summary = run(objects, out, config, on_scene, workers=workers, executor=executor,
@@ -128,6 +126,27 @@ def generate(
     print_generation_summary(console, summary, out)
     if summary.failed:
         raise typer.Exit(2 if summary.ok else 1)
+
+
+@app.command()
+def render(
+    scenes: list[Path] = typer.Argument(..., help="scene.json files (or any file or prefix of a scene)."),
+    out: Path | None = typer.Option(None, "--out", help="Write into this root instead of in place."),
+    resolution: int | None = typer.Option(None, "--resolution", min=16, help="Another resolution (px)."),
+    samples: int | None = typer.Option(None, "--samples", min=1, help="Cycles samples for RGB (8)."),
+    ir: str | None = typer.Option(None, "--ir", help="raycast (default) or blender: how IR is rendered."),
+    config_file: Path | None = typer.Option(None, "--config", help="TOML; its [render] table is used."),
+) -> None:
+    """Re-render existing scenes (RGB and stereo depth) from their scene.json."""
+    from rich.progress import track
+
+    from jacquard.generate import GenerateConfig
+    from jacquard.render.rerender import rerender_scene
+
+    settings = GenerateConfig.load(config_file, {
+        "render": {"blender": {"samples": samples}, "ir": ir, "enabled": True}}).render
+    for path in track(scenes, description="rendering", console=console):
+        console.print(f"wrote {rerender_scene(path, settings, out, resolution)}")
 
 
 @app.command()

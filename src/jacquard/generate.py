@@ -1,9 +1,14 @@
-"""Dataset generation: objects → settled scenes → labelled grasps → Jacquard files.
+"""One scene of a dataset: settle → ray cast → annotate → render → write, and the settings of all stages.
 
-This first generator is sequential and geometry-only: perfect depth and mask come from ray casting
-(``jacquard.raycast``) and there is no RGB or stereo depth yet. Each scene's randomness is derived
-from (seed, object id, scene index) alone, so a scene does not depend on which other objects or
-scenes are generated, nor on their order.
+Perfect depth and mask are ray cast from the exact geometry (``jacquard.raycast``): annotation uses
+them and SGT reads them back, so labels and their re-simulation see the very same images. The
+Blender render of the same scene gives the RGB image; its own depth and mask are only used to check
+that it shows the object where the geometry is (a misaligned render fails the scene). Stereo depth
+comes from the IR pair of the active-stereo rig (ray-cast by default, or rendered by Cycles) matched
+by SGM. A scene that got no grasp is not rendered.
+
+Each scene's randomness is derived from (seed, object id, scene index) alone, so a scene does not
+depend on which other objects or scenes are generated, nor on their order or worker.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -24,9 +30,23 @@ from jacquard.formats.jacquard import scene_name, write_scene
 from jacquard.objects.source import ObjectConfig
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
+from jacquard.render.blender import RenderConfig
+from jacquard.render.rig import StereoConfig
 from jacquard.scene import SceneRecord
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.settle import settle
+
+
+class RenderSettings(BaseModel):
+    """Rendering stage: Blender RGB and the active-stereo depth."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    enabled: bool = Field(True, description="False: geometry only (no RGB, no stereo depth)")
+    blender: RenderConfig = Field(default_factory=RenderConfig)
+    stereo: StereoConfig = Field(default_factory=StereoConfig)
+    ir: Literal["raycast", "blender"] = Field("raycast", description="how the IR pair is rendered")
+    min_mask_iou: float = Field(0.9, ge=0, le=1, description="render vs geometry mask agreement")
 
 
 class GenerateConfig(BaseModel):
@@ -43,6 +63,7 @@ class GenerateConfig(BaseModel):
     gripper: GripperConfig = Field(default_factory=GripperConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
     annotation: AnnotationConfig = Field(default_factory=AnnotationConfig)
+    render: RenderSettings = Field(default_factory=RenderSettings)
 
     @classmethod
     def load(cls, path: str | Path | None = None, overrides: dict | None = None) -> GenerateConfig:
@@ -142,9 +163,8 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
 
     t0 = time.perf_counter()
     camera = jacquard_camera(config.resolution)
-    depth, mask = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces).render(
-        camera, (result.pose.position, result.pose.quaternion)
-    )
+    raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+    depth, mask = raycaster.render(camera, (result.pose.position, result.pose.quaternion))
     depth = depth.astype(np.float32)
     timing["raycast"] = time.perf_counter() - t0
 
@@ -159,7 +179,6 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
         outcome.error = "no successful grasp"
         return outcome
 
-    t0 = time.perf_counter()
     record = SceneRecord(
         name=scene_name(k, obj.name),
         object=SceneRecord.object_entry(obj, config.objects),
@@ -175,11 +194,51 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
         grasps=ann.pose_records(),
         stats=ann.stats,
     )
-    # The scene file goes last: a scene whose scene.json exists is complete.
-    write_scene(out, obj.name, k, perfect_depth=depth, mask=mask, grasps=ann.grasps)
-    write_scene(out, obj.name, k, scene_info=record.to_dict())
+    images: dict[str, np.ndarray] = {}
+    if config.render.enabled:
+        images = render_images(record, obj, raycaster, mask, config.render, timing)
+    t0 = time.perf_counter()
+    # write_scene writes grasps.txt last: the scene becomes visible only once complete.
+    write_scene(out, obj.name, k, perfect_depth=depth, mask=mask, grasps=ann.grasps,
+                scene_info=record.to_dict(), **images)
     timing["write"] = time.perf_counter() - t0
     return outcome
+
+
+_renderer = None
+
+
+def shared_renderer(config: RenderConfig):
+    """This process's long-lived Blender, recreated only when the render settings change."""
+    global _renderer
+    from jacquard.render.blender import BlenderRenderer
+
+    if _renderer is None or _renderer.config != config:
+        _renderer = BlenderRenderer(config)
+    return _renderer
+
+
+def render_images(record: SceneRecord, obj: PreparedObject, raycaster: MeshRaycaster, mask: np.ndarray,
+                  settings: RenderSettings, timing: dict[str, float]) -> dict[str, np.ndarray]:
+    """RGB from Blender (checked against the geometry's mask) and stereo depth, as write_scene parts."""
+    from jacquard.render.blender import RenderError
+    from jacquard.render.stereo import render_stereo_depth
+
+    renderer = shared_renderer(settings.blender)
+    t0 = time.perf_counter()
+    result = renderer.render(record, obj)
+    timing["render_rgb"] = time.perf_counter() - t0
+    union = np.logical_or(result.mask, mask).sum()
+    iou = np.logical_and(result.mask, mask).sum() / union if union else 1.0
+    if iou < settings.min_mask_iou:
+        raise RenderError(record.name, f"the render's object mask overlaps the geometry's by IoU {iou:.3f} "
+                                       f"< {settings.min_mask_iou}")
+    t0 = time.perf_counter()
+    ir = "raycast" if settings.ir == "raycast" else (
+        lambda rec, o, stereo: renderer.render_ir_pair(rec, o, stereo))
+    stereo = render_stereo_depth(record, obj, settings.stereo, ir, raycaster=raycaster)
+    timing["stereo"] = time.perf_counter() - t0
+    return {"rgb": result.rgb, "stereo_depth": stereo}
 
 
 def generate(spec: str, out: str | Path, config: GenerateConfig | None = None,

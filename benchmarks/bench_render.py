@@ -1,0 +1,145 @@
+"""Benchmark: seconds per scene of each Blender pass (RGB + depth + mask; IR pair) at 1024² and 512².
+
+Run: ``python benchmarks/bench_render.py [--objects builtin:3] [--resolutions 1024 512] [--samples 8]
+[--ir-samples 4] [--save rgb.png] [--save-ir ir_left.png]``
+
+Scenes are built-in objects settled on the table (no annotation: it does not change the render) with
+the default Jacquard camera. One long-lived renderer renders them all, as a generation worker does;
+the first render of each resolution is a warm-up and is not counted. Wall seconds are per scene;
+CPU seconds are this process's (all render threads), which stay meaningful when other jobs share the
+machine (the load average is printed). Prototype figures (DESIGN.md, 2 threads): 1024² RGB 8 spp +
+OIDN FAST 7.2 s, IR pair 4 spp 7.7 s; 512² about a quarter. A bare reference render (grey plane
+and sun, no denoising) is timed last, as a yardstick of how fast the machine is at the moment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from jacquard.camera import jacquard_camera
+from jacquard.formats.jacquard import scene_name
+from jacquard.generate import GenerateConfig, derive_seed, plane_texture
+from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.objects.types import PreparedObject
+from jacquard.render.blender import BlenderRenderer, RenderConfig
+from jacquard.render.rig import StereoConfig, dot_pattern
+from jacquard.scene import SceneRecord
+from jacquard.sim.settle import settle
+
+
+def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedObject]]:
+    """One settled scene (k = 0) per object of ``spec``, as ``jacquard generate`` would record it."""
+    config = GenerateConfig(seed=seed)
+    out = []
+    for ref in resolve_objects(spec, seed=seed):
+        obj = prepare_object(ref, derive_seed(seed, ref.name, "object"), config.objects)
+        result = settle(obj, derive_seed(seed, obj.name, 0, "settle"), config.physics, config.settle)
+        if not result.settled:
+            continue
+        record = SceneRecord(
+            name=scene_name(0, obj.name), object=SceneRecord.object_entry(obj, config.objects),
+            pose=result.pose, camera=jacquard_camera(), physics=config.physics,
+            gripper=config.gripper, trial=config.trial, settle=config.settle,
+            plane_texture=plane_texture(np.random.default_rng(derive_seed(seed, obj.name, 0, "texture"))),
+            seeds={"global": seed})
+        out.append((record, obj))
+    return out
+
+
+def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, float, Any]:
+    """(wall seconds, this process's CPU seconds, result) of ``fn(*args, **kwargs)``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    value = fn(*args, **kwargs)
+    return time.perf_counter() - wall, time.process_time() - cpu, value
+
+
+def reference_seconds(res: int, samples: int) -> tuple[float, float]:
+    """Wall and CPU seconds of a bare Cycles render (grey plane, sun, no denoising) in this Blender.
+
+    A yardstick for the machine's state: compare it, not only the wall time, across runs.
+    """
+    from jacquard.render.blender import import_bpy
+
+    bpy = import_bpy()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples, scene.cycles.use_adaptive_sampling = samples, False
+    scene.cycles.use_denoising, scene.cycles.max_bounces = False, 4
+    scene.render.resolution_x = scene.render.resolution_y = res
+    scene.render.filepath = os.path.join(tempfile.gettempdir(), "jacquard-bench-reference.png")
+    plane = bpy.data.meshes.new("plane")
+    plane.from_pydata([(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)], [], [(0, 1, 2, 3)])
+    camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    camera.location = (0.0, 0.0, 1.5)
+    for obj in (bpy.data.objects.new("plane", plane), camera,
+                bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))):
+        scene.collection.objects.link(obj)
+    scene.camera = camera
+    bpy.ops.render.render(write_still=True)  # warm-up
+    wall, cpu, _ = timed(bpy.ops.render.render, write_still=True)
+    return wall, cpu
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--objects", default="builtin:3")
+    ap.add_argument("--resolutions", type=int, nargs="+", default=[1024, 512])
+    ap.add_argument("--samples", type=int, default=8, help="RGB samples (OIDN-denoised)")
+    ap.add_argument("--ir-samples", type=int, default=StereoConfig().samples)
+    ap.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
+    ap.add_argument("--save", help="write one scene's RGB at the first resolution here (PNG)")
+    ap.add_argument("--save-ir", help="write that scene's left IR image here (PNG)")
+    ap.add_argument("--save-index", type=int, default=0, help="which scene --save and --save-ir show")
+    args = ap.parse_args()
+
+    scenes = make_records(args.objects)
+    stereo = StereoConfig(samples=args.ir_samples)
+    pattern = dot_pattern(stereo, 0)
+    wall, _, renderer = timed(BlenderRenderer, RenderConfig(threads=args.threads))
+    print(f"device: {renderer.device}; {os.cpu_count()} cores; start-up {wall:.2f} s; "
+          f"{len(scenes)} scenes ({', '.join(r.name for r, _ in scenes)}); "
+          f"load average {os.getloadavg()[0]:.2f}")
+    rows = []
+    for res in args.resolutions:
+        record, obj = scenes[0]
+        renderer.render(record, obj, resolution=res, samples=args.samples)  # warm-up
+        renderer.render_ir_pair(record, obj, stereo, pattern, resolution=res)
+        times = {"rgb": [], "ir": []}
+        for i, (record, obj) in enumerate(scenes):
+            w, c, result = timed(renderer.render, record, obj, res, args.samples)
+            times["rgb"].append((w, c))
+            if i == args.save_index and args.save and res == args.resolutions[0]:
+                Image.fromarray(result.rgb).save(args.save)
+            w, c, pair = timed(renderer.render_ir_pair, record, obj, stereo, pattern, res)
+            times["ir"].append((w, c))
+            if i == args.save_index and args.save_ir and res == args.resolutions[0]:
+                Image.fromarray((np.asarray(pair[0]) * 255).round().astype(np.uint8)).save(args.save_ir)
+        rows.append((res, "RGB + depth + mask", f"{args.samples} + OIDN FAST", times["rgb"]))
+        rows.append((res, "IR pair (2 views)", f"{args.ir_samples}, no denoise", times["ir"]))
+    print(f"\n{'res':>5s}  {'pass':20s} {'samples':16s} {'wall s/scene':>12s} {'CPU s/scene':>12s}")
+    for res, name, samples, t in rows:
+        w = np.mean([x[0] for x in t])
+        c = np.mean([x[1] for x in t])
+        print(f"{res:5d}  {name:20s} {samples:16s} {w:12.2f} {c:12.2f}")
+    for res in args.resolutions:
+        total = sum(np.mean([x[0] for x in t]) for r, _, _, t in rows if r == res)
+        print(f"{res:5d}  {'full scene (sum)':20s} {'':16s} {total:12.2f}")
+    renderer.close()
+    for res in args.resolutions:
+        wall, cpu = reference_seconds(res, args.samples)
+        label = f"{args.samples}, no denoise"
+        print(f"{res:5d}  {'bare reference':20s} {label:16s} {wall:12.2f} {cpu:12.2f}")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""Re-render existing scenes from their ``scene.json`` (``jacquard render``).
+
+At the scene's own resolution the RGB image and stereo depth are rewritten in place (or into another
+root). At another resolution a complete scene is written into another root: perfect depth and mask ray
+cast again, grasp rectangles rescaled, the scene record's camera changed accordingly; the 3D grasps
+and every simulation setting stay as they were. SGT runs on such a scene, but its labels were found
+at the original resolution: a rescaled rectangle lands on a slightly different depth pixel, so a
+marginal grasp may not succeed again bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from jacquard.errors import DataError
+from jacquard.formats.jacquard import open_scene, write_scene
+from jacquard.grasp import Grasp
+from jacquard.raycast import MeshRaycaster
+from jacquard.scene import SceneRecord
+
+
+def rescale_grasp(g: Grasp, factor: float) -> Grasp:
+    """The same rectangle at another resolution (pixel centres at integers: x' = (x + ½)·f − ½)."""
+    s = g.scaled(factor)
+    return replace(s, x=(g.x + 0.5) * factor - 0.5, y=(g.y + 0.5) * factor - 0.5)
+
+
+def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None = None,
+                   resolution: int | None = None) -> Path:
+    """Render one scene again; returns the prefix of the written scene. ``settings``: RenderSettings."""
+    from jacquard.generate import render_images
+
+    scene = open_scene(scene_json)
+    record = SceneRecord.from_dict(scene.scene_info, str(scene.path("scene")))
+    obj = record.rebuild_object(path=str(scene.path("scene")))
+    width = record.camera.width
+    resolution = resolution or width
+    same_size = resolution == width
+    if not same_size and out_root is None:
+        raise DataError(scene.path("scene"), f"rendering at {resolution} px instead of {width} px "
+                                             "changes every file: give an output root (--out)")
+    root = Path(out_root) if out_root is not None else scene.folder.parent
+    raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+    if same_size:
+        depth, mask, grasps = scene.perfect_depth, scene.mask, scene.grasps
+    else:
+        record = replace(record, camera=record.camera.with_resolution(resolution))
+        depth, mask = raycaster.render(record.camera, (record.pose.position, record.pose.quaternion))
+        factor = resolution / width
+        grasps = [Grasp(*np.round(rescale_grasp(g, factor).as_tuple(), 5)) for g in scene.grasps]
+    images = render_images(record, obj, raycaster, mask, settings, {})
+    written = write_scene(root, scene.obj_id, scene.k, perfect_depth=depth, mask=mask, grasps=grasps,
+                          scene_info=json.loads(json.dumps(record.to_dict())), **images)
+    return written.prefix

@@ -1,0 +1,105 @@
+"""Generation with rendering: RGB and stereo depth written, peers load it, scenes re-render."""
+
+import glob
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jacquard.annotate.annotate import AnnotationConfig
+from jacquard.annotate.sampler import SamplerConfig
+from jacquard.formats.jacquard import JacquardDataset
+from jacquard.generate import GenerateConfig, generate
+
+from .test_generate_sgt import run_cli
+
+ARGS = ["--objects", "builtin:2", "--resolution", "64", "--candidates", "30", "--scenes-per-object", "1"]
+
+
+def tiny_render_config() -> GenerateConfig:
+    return GenerateConfig(resolution=64, scenes_per_object=1,
+                          annotation=AnnotationConfig(sampler=SamplerConfig(candidates=30)),
+                          render={"blender": {"samples": 2}})
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("render") / "data"
+    r = run_cli("generate", *ARGS, "--out", str(out), "--config", str(_toml(out.parent)))
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out
+
+
+def _toml(folder: Path) -> Path:
+    p = folder / "render.toml"
+    p.write_text("[render.blender]\nsamples = 2\n")
+    return p
+
+
+def test_rendered_scenes_have_every_jacquard_file(rendered):
+    scenes = list(JacquardDataset(rendered))
+    assert len(scenes) == 2
+    for s in scenes:
+        for kind in ("rgb", "perfect_depth", "stereo_depth", "mask", "grasps", "scene"):
+            assert s.has(kind), (s.name, kind)
+        assert s.rgb.shape == (64, 64, 3)
+        stereo = s.stereo_depth
+        assert ((stereo == -1.0) | (stereo > 0)).all()
+        # The object is visible in RGB: its pixels differ from the table's.
+        obj = s.rgb[s.mask].astype(float).mean(axis=0)
+        table = s.rgb[~s.mask].astype(float).mean(axis=0)
+        assert np.abs(obj - table).max() > 5 or s.rgb[s.mask].std() > 5
+
+
+def test_output_loads_in_a_peer_style_loader(rendered):
+    """Exactly as GG-CNN / GR-ConvNet read Jacquard: glob, suffix replacement, imageio, l[:-1]."""
+    import imageio.v2 as imageio
+
+    grasp_files = sorted(glob.glob(os.path.join(str(rendered), "*", "*_grasps.txt")))
+    assert len(grasp_files) == 2
+    for gf in grasp_files:
+        depth = imageio.imread(gf.replace("grasps.txt", "perfect_depth.tiff"))
+        rgb = imageio.imread(gf.replace("grasps.txt", "RGB.png"))
+        mask = imageio.imread(gf.replace("grasps.txt", "mask.png"))
+        stereo = imageio.imread(gf.replace("grasps.txt", "stereo_depth.tiff"))
+        assert depth.shape == rgb.shape[:2] == mask.shape == stereo.shape == (64, 64)
+        grs = []
+        with open(gf) as f:
+            for line in f:
+                x, y, theta, w, h = [float(v) for v in line[:-1].split(";")]
+                grs.append((x, y, -theta, w, h))  # peers negate θ
+        assert grs and all(0 <= x < 64 and 0 <= y < 64 for x, y, *_ in grs)
+
+
+def test_rerender_in_place_and_at_another_resolution(rendered, tmp_path):
+    scene = next(iter(JacquardDataset(rendered)))
+    before = scene.path("rgb").read_bytes()
+    r = run_cli("render", str(scene.path("scene")), "--config", str(_toml(rendered.parent)))
+    assert r.returncode == 0, r.stderr
+    assert scene.path("rgb").read_bytes() == before  # deterministic render
+    r = run_cli("render", str(scene.path("scene")), "--resolution", "32", "--out", str(tmp_path / "small"))
+    assert r.returncode == 0, r.stderr
+    small = next(iter(JacquardDataset(tmp_path / "small")))
+    assert small.rgb.shape == (32, 32, 3) and small.perfect_depth.shape == (32, 32)
+    assert len(small.grasps) == len(scene.grasps)
+    g0, s0 = scene.grasps[0], small.grasps[0]
+    assert s0.x == pytest.approx((g0.x + 0.5) / 2 - 0.5, abs=1e-4)
+    assert s0.opening == pytest.approx(g0.opening / 2, abs=1e-4)
+    r = run_cli("render", str(scene.path("scene")), "--resolution", "32")
+    assert r.returncode == 1 and "--out" in r.stderr
+
+
+def test_render_failure_fails_that_scene_only(tmp_path, monkeypatch):
+    import jacquard.generate as gen
+    from jacquard.render.blender import RenderError
+
+    class Broken:
+        def render(self, record, obj):
+            raise RenderError(record.name, "Cycles crashed (injected)")
+
+    monkeypatch.setattr(gen, "shared_renderer", lambda config: Broken())
+    summary = generate("builtin:2", tmp_path / "d", tiny_render_config())
+    assert [s.status for s in summary.scenes] == ["failed", "failed"]
+    assert all("rendering failed: Cycles crashed" in s.error for s in summary.scenes)
+    assert len(JacquardDataset(tmp_path / "d")) == 0
