@@ -19,6 +19,7 @@ import os
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -29,8 +30,10 @@ from jacquard.formats.jacquard import scene_name
 from jacquard.generate import GenerateConfig, derive_seed, plane_texture
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.objects.types import PreparedObject
+from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer, RenderConfig
 from jacquard.render.rig import StereoConfig, dot_pattern
+from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
 from jacquard.sim.settle import settle
 
@@ -113,8 +116,15 @@ def main() -> None:
         record, obj = scenes[0]
         renderer.render(record, obj, resolution=res, samples=args.samples)  # warm-up
         renderer.render_ir_pair(record, obj, stereo, pattern, resolution=res)
-        times = {"rgb": [], "ir": []}
+        times = {"rgb": [], "ir": [], "geo": [], "stereo": []}
         for i, (record, obj) in enumerate(scenes):
+            cam = record.camera.with_resolution(res)
+            res_record = replace(record, camera=cam)
+            caster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+            pose = (record.pose.position, record.pose.quaternion)
+            times["geo"].append(timed(caster.render, cam, pose)[:2])
+            times["stereo"].append(timed(render_stereo_depth, res_record, obj, stereo, "raycast",
+                                         raycaster=caster)[:2])
             w, c, result = timed(renderer.render, record, obj, res, args.samples)
             times["rgb"].append((w, c))
             if i == args.save_index and args.save and res == args.resolutions[0]:
@@ -125,14 +135,19 @@ def main() -> None:
                 Image.fromarray((np.asarray(pair[0]) * 255).round().astype(np.uint8)).save(args.save_ir)
         rows.append((res, "RGB + depth + mask", f"{args.samples} + OIDN FAST", times["rgb"]))
         rows.append((res, "IR pair (2 views)", f"{args.ir_samples}, no denoise", times["ir"]))
+        rows.append((res, "depth + mask (ray)", "-", times["geo"]))
+        rows.append((res, "stereo (ray IR+SGM)", "-", times["stereo"]))
     print(f"\n{'res':>5s}  {'pass':20s} {'samples':16s} {'wall s/scene':>12s} {'CPU s/scene':>12s}")
     for res, name, samples, t in rows:
         w = np.mean([x[0] for x in t])
         c = np.mean([x[1] for x in t])
         print(f"{res:5d}  {name:20s} {samples:16s} {w:12.2f} {c:12.2f}")
     for res in args.resolutions:
-        total = sum(np.mean([x[0] for x in t]) for r, _, _, t in rows if r == res)
-        print(f"{res:5d}  {'full scene (sum)':20s} {'':16s} {total:12.2f}")
+        mean = {name: np.mean([x[0] for x in t]) for r, name, _, t in rows if r == res}
+        default = mean["RGB + depth + mask"] + mean["depth + mask (ray)"] + mean["stereo (ray IR+SGM)"]
+        cycles_ir = mean["RGB + depth + mask"] + mean["IR pair (2 views)"] + mean["stereo (ray IR+SGM)"]
+        print(f"{res:5d}  {'full scene, ray IR':20s} {'(the default)':16s} {default:12.2f}")
+        print(f"{res:5d}  {'full scene, Cycles IR':20s} {'(SGM ~ as ray)':16s} {cycles_ir:12.2f}")
     renderer.close()
     for res in args.resolutions:
         wall, cpu = reference_seconds(res, args.samples)
