@@ -14,6 +14,31 @@ from jacquard.grasp import Grasp
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
 
 
+def peer_load(root: Path) -> list[dict]:
+    """Read a Jacquard root exactly as GG-CNN / GR-ConvNet do.
+
+    glob ``root/*/*_grasps.txt``, other files by suffix replacement, images with imageio, each grasp
+    line parsed as ``[float(v) for v in l[:-1].split(';')]`` (the last character dropped).
+    """
+    import glob
+    import os
+
+    import imageio.v2 as imageio
+
+    out = []
+    for gf in sorted(glob.glob(os.path.join(str(root), "*", "*_grasps.txt"))):
+        item = {"grasps_file": gf, "grasps": []}
+        for suffix in ("perfect_depth.tiff", "stereo_depth.tiff", "RGB.png", "mask.png"):
+            path = gf.replace("grasps.txt", suffix)
+            item[suffix] = imageio.imread(path) if os.path.exists(path) else None
+        with open(gf) as f:
+            for line in f:
+                x, y, theta, w, h = [float(v) for v in line[:-1].split(";")]
+                item["grasps"].append((x, y, theta, w, h))
+        out.append(item)
+    return out
+
+
 @pytest.fixture(scope="session")
 def samples_root() -> Path:
     if not SAMPLES.is_dir():

@@ -1,7 +1,5 @@
 """Generation with rendering: RGB and stereo depth written, peers load it, scenes re-render."""
 
-import glob
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,7 @@ from jacquard.annotate.sampler import SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import GenerateConfig, generate
 
+from .conftest import peer_load
 from .test_generate_sgt import run_cli
 
 ARGS = ["--objects", "builtin:2", "--resolution", "64", "--candidates", "30", "--scenes-per-object", "1"]
@@ -54,21 +53,13 @@ def test_rendered_scenes_have_every_jacquard_file(rendered):
 
 def test_output_loads_in_a_peer_style_loader(rendered):
     """Exactly as GG-CNN / GR-ConvNet read Jacquard: glob, suffix replacement, imageio, l[:-1]."""
-    import imageio.v2 as imageio
-
-    grasp_files = sorted(glob.glob(os.path.join(str(rendered), "*", "*_grasps.txt")))
-    assert len(grasp_files) == 2
-    for gf in grasp_files:
-        depth = imageio.imread(gf.replace("grasps.txt", "perfect_depth.tiff"))
-        rgb = imageio.imread(gf.replace("grasps.txt", "RGB.png"))
-        mask = imageio.imread(gf.replace("grasps.txt", "mask.png"))
-        stereo = imageio.imread(gf.replace("grasps.txt", "stereo_depth.tiff"))
-        assert depth.shape == rgb.shape[:2] == mask.shape == stereo.shape == (64, 64)
-        grs = []
-        with open(gf) as f:
-            for line in f:
-                x, y, theta, w, h = [float(v) for v in line[:-1].split(";")]
-                grs.append((x, y, -theta, w, h))  # peers negate θ
+    loaded = peer_load(rendered)
+    assert len(loaded) == 2
+    for item in loaded:
+        shapes = {item[k].shape[:2] for k in ("perfect_depth.tiff", "RGB.png", "mask.png",
+                                              "stereo_depth.tiff")}
+        assert shapes == {(64, 64)}
+        grs = item["grasps"]
         assert grs and all(0 <= x < 64 and 0 <= y < 64 for x, y, *_ in grs)
 
 

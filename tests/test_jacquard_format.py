@@ -1,5 +1,3 @@
-import glob
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -21,7 +19,7 @@ from jacquard.formats.jacquard import (
 )
 from jacquard.grasp import Grasp
 
-from .conftest import make_scene_arrays
+from .conftest import make_scene_arrays, peer_load
 
 
 def test_number_format_matches_real_data():
@@ -91,22 +89,14 @@ def test_written_files_are_what_peers_expect(tiny_dataset):
 
 def test_peer_loader_reads_our_output_unchanged(tiny_dataset):
     """Load the way GG-CNN / GR-ConvNet do: glob, suffix replacement, imageio, l[:-1].split(';')."""
-    import imageio.v2 as imageio
-
-    grasp_files = sorted(glob.glob(os.path.join(str(tiny_dataset), "*", "*_grasps.txt")))
-    assert len(grasp_files) == 3
-    for gf in grasp_files:
-        depth = imageio.imread(gf.replace("grasps.txt", "perfect_depth.tiff"))
-        rgb = imageio.imread(gf.replace("grasps.txt", "RGB.png"))
+    loaded = peer_load(tiny_dataset)
+    assert len(loaded) == 3
+    for item in loaded:
+        depth, rgb = item["perfect_depth.tiff"], item["RGB.png"]
         assert depth.dtype == np.float32 and depth.shape == (64, 64)
         assert rgb.shape == (64, 64, 3)
-        rows = []
-        with open(gf) as f:
-            for line in f:
-                x, y, theta, w, h = [float(v) for v in line[:-1].split(";")]
-                rows.append((x, y, theta, w, h))
-        ours = open_scene(gf).grasps
-        assert rows == [g.as_tuple() for g in ours]
+        ours = open_scene(item["grasps_file"]).grasps
+        assert item["grasps"] == [g.as_tuple() for g in ours]
 
 
 def test_open_scene_by_prefix_or_file(tiny_dataset):
