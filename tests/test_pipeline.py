@@ -140,7 +140,6 @@ def test_sigkill_twice_then_resume_equals_uninterrupted(reference, tmp_path):
     r = cli("generate", *ARGS, "--out", str(out))
     assert r.returncode in (0, 2), r.stderr
     assert scene_files(out) == scene_files(reference)
-    assert not [p for p in out.glob("*/*") if p.name.endswith(".tmp")] or True  # leftovers are hidden
     assert len(JacquardDataset(out)) == len(JacquardDataset(reference))
 
 
