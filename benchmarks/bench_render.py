@@ -1,7 +1,7 @@
 """Benchmark: seconds per scene of each Blender pass (RGB + depth + mask; IR pair) at 1024² and 512².
 
-Run: ``python benchmarks/bench_render.py [--objects builtin:3] [--resolutions 1024 512] [--samples 8]
-[--ir-samples 4] [--save rgb.png] [--save-ir ir_left.png]``
+Run: ``python benchmarks/bench_render.py [--objects builtin:10] [--resolutions 1024 512] [--samples 2]
+[--ir-samples 4] [--no-cycles-ir] [--quality] [--save rgb.png] [--save-ir ir_left.png]``
 
 Scenes are built-in objects settled on the table (no annotation: it does not change the render) with
 the default Jacquard camera. One long-lived renderer renders them all, as a generation worker does;
@@ -10,6 +10,10 @@ CPU seconds are this process's (all render threads), which stay meaningful when 
 machine (the load average is printed). Prototype figures (DESIGN.md, 2 threads): 1024² RGB 8 spp +
 OIDN FAST 7.2 s, IR pair 4 spp 7.7 s; 512² about a quarter. A bare reference render (grey plane
 and sun, no denoising) is timed last, as a yardstick of how fast the machine is at the moment.
+
+``--quality`` also renders each scene at the first resolution with 32 samples
+(``--reference-samples``) and OIDN HIGH and prints the default's error against it (RMS and 99th
+percentile, in 8-bit levels), so "looks clean" has a number beside the picture.
 """
 
 from __future__ import annotations
@@ -92,11 +96,21 @@ def reference_seconds(res: int, samples: int) -> tuple[float, float]:
     return wall, cpu
 
 
+def rgb_error(image: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """RMS and 99th-percentile absolute difference of two 8-bit images, in levels."""
+    diff = np.abs(image.astype(np.float64) - reference.astype(np.float64))
+    return float(np.sqrt(np.mean(diff**2))), float(np.percentile(diff, 99))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--objects", default="builtin:3")
+    ap.add_argument("--objects", default="builtin:10")
     ap.add_argument("--resolutions", type=int, nargs="+", default=[1024, 512])
-    ap.add_argument("--samples", type=int, default=8, help="RGB samples (OIDN-denoised)")
+    ap.add_argument("--samples", type=int, default=RenderConfig().samples, help="RGB samples (denoised)")
+    ap.add_argument("--no-cycles-ir", action="store_true", help="skip the (optional) Cycles IR pass")
+    ap.add_argument("--quality", action="store_true",
+                    help="compare each RGB with a many-sample, OIDN HIGH reference (slow)")
+    ap.add_argument("--reference-samples", type=int, default=32, help="samples of the --quality reference")
     ap.add_argument("--ir-samples", type=int, default=StereoConfig().samples)
     ap.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
     ap.add_argument("--save", help="write one scene's RGB at the first resolution here (PNG)")
@@ -111,12 +125,14 @@ def main() -> None:
     print(f"device: {renderer.device}; {os.cpu_count()} cores; start-up {wall:.2f} s; "
           f"{len(scenes)} scenes ({', '.join(r.name for r, _ in scenes)}); "
           f"load average {os.getloadavg()[0]:.2f}")
+    kept_rgb: list[np.ndarray] = []  # the first resolution's RGBs, for --quality
     rows = []
     for res in args.resolutions:
         record, obj = scenes[0]
         renderer.render(record, obj, resolution=res, samples=args.samples)  # warm-up
-        renderer.render_ir_pair(record, obj, stereo, pattern, resolution=res)
-        times = {"rgb": [], "ir": [], "geo": [], "stereo": []}
+        if not args.no_cycles_ir:
+            renderer.render_ir_pair(record, obj, stereo, pattern, resolution=res)
+        times: dict[str, list[tuple[float, float]]] = {"rgb": [], "ir": [], "geo": [], "stereo": []}
         for i, (record, obj) in enumerate(scenes):
             cam = record.camera.with_resolution(res)
             res_record = replace(record, camera=cam)
@@ -129,12 +145,18 @@ def main() -> None:
             times["rgb"].append((w, c))
             if i == args.save_index and args.save and res == args.resolutions[0]:
                 Image.fromarray(result.rgb).save(args.save)
+            if args.quality and res == args.resolutions[0]:
+                kept_rgb.append(result.rgb)
+            if args.no_cycles_ir:
+                continue
             w, c, pair = timed(renderer.render_ir_pair, record, obj, stereo, pattern, res)
             times["ir"].append((w, c))
             if i == args.save_index and args.save_ir and res == args.resolutions[0]:
                 Image.fromarray((np.asarray(pair[0]) * 255).round().astype(np.uint8)).save(args.save_ir)
-        rows.append((res, "RGB + depth + mask", f"{args.samples} + OIDN FAST", times["rgb"]))
-        rows.append((res, "IR pair (2 views)", f"{args.ir_samples}, no denoise", times["ir"]))
+        quality = renderer.config.denoise_quality
+        rows.append((res, "RGB + depth + mask", f"{args.samples} + OIDN {quality}", times["rgb"]))
+        if times["ir"]:
+            rows.append((res, "IR pair (2 views)", f"{args.ir_samples}, no denoise", times["ir"]))
         rows.append((res, "depth + mask (ray)", "-", times["geo"]))
         rows.append((res, "stereo (ray IR+SGM)", "-", times["stereo"]))
     print(f"\n{'res':>5s}  {'pass':20s} {'samples':16s} {'wall s/scene':>12s} {'CPU s/scene':>12s}")
@@ -145,9 +167,31 @@ def main() -> None:
     for res in args.resolutions:
         mean = {name: np.mean([x[0] for x in t]) for r, name, _, t in rows if r == res}
         default = mean["RGB + depth + mask"] + mean["depth + mask (ray)"] + mean["stereo (ray IR+SGM)"]
-        cycles_ir = mean["RGB + depth + mask"] + mean["IR pair (2 views)"] + mean["stereo (ray IR+SGM)"]
         print(f"{res:5d}  {'full scene, ray IR':20s} {'(the default)':16s} {default:12.2f}")
-        print(f"{res:5d}  {'full scene, Cycles IR':20s} {'(SGM ~ as ray)':16s} {cycles_ir:12.2f}")
+        if "IR pair (2 views)" in mean:
+            cycles_ir = mean["RGB + depth + mask"] + mean["IR pair (2 views)"] + mean["stereo (ray IR+SGM)"]
+            print(f"{res:5d}  {'full scene, Cycles IR':20s} {'(SGM ~ as ray)':16s} {cycles_ir:12.2f}")
+    per_scene = {}
+    for res, name, _, t in rows:
+        if name == "RGB + depth + mask":
+            per_scene[res] = [x[0] for x in t]
+    for res, walls in per_scene.items():
+        print(f"{res:5d}  RGB pass per scene (s): " + ", ".join(
+            f"{r.name.split('-', 2)[-1]} {w:.1f}" for (r, _), w in zip(scenes, walls, strict=True)))
+    errors = []
+    if kept_rgb:  # one Blender per process: the reference settings come after the timings
+        config = RenderConfig(samples=args.reference_samples, denoise_quality="HIGH")
+        with BlenderRenderer(config) as reference:
+            for (record, obj), rgb in zip(scenes, kept_rgb, strict=True):
+                truth = reference.render(record, obj, args.resolutions[0]).rgb
+                errors.append((record.name, *rgb_error(rgb, truth)))
+    if errors:
+        print(f"\nRGB error against {args.reference_samples} spp + OIDN HIGH at "
+              f"{args.resolutions[0]}² (8-bit levels):")
+        for name, rms, p99 in errors:
+            print(f"  {name:32s} RMS {rms:5.2f}  p99 {p99:5.1f}")
+        print(f"  {'mean':32s} RMS {np.mean([e[1] for e in errors]):5.2f}  "
+              f"p99 {np.mean([e[2] for e in errors]):5.1f}")
     renderer.close()
     for res in args.resolutions:
         wall, cpu = reference_seconds(res, args.samples)

@@ -11,6 +11,7 @@ from scipy.spatial import ConvexHull
 
 from jacquard.errors import JacquardError
 from jacquard.objects import (
+    DEFAULT_BUILTIN_COUNT,
     FAMILIES,
     MIN_THICKNESS,
     NOMINAL_LONGEST_SIDE,
@@ -158,7 +159,8 @@ def test_builtin_is_deterministic_and_independent_of_count() -> None:
 
 
 def test_builtin_families_and_names() -> None:
-    refs = resolve_objects("builtin")
+    assert len(resolve_objects("builtin")) == DEFAULT_BUILTIN_COUNT
+    refs = resolve_objects("builtin:10")
     assert len(refs) == 10
     families = {ref.name.split("-")[2] for ref in refs}
     assert families == set(FAMILIES)

@@ -19,6 +19,7 @@ from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.card import read_card
 from jacquard.pipeline.jobs import parse_shard, plan_jobs, shard_of
 from jacquard.pipeline.manifest import read_manifest
+from jacquard.pipeline.worker import cores_per_worker, with_render_threads
 
 from .test_generate_sgt import small_config
 
@@ -161,3 +162,15 @@ def test_shards_split_objects_deterministically():
 def test_visible_scene_needs_grasps_file(tmp_path):
     write_scene(tmp_path, "obj", 0, mask=np.array([[0, 1]]), scene_info={"x": 1})
     assert len(JacquardDataset(tmp_path)) == 0
+
+
+def test_workers_share_the_cores_without_changing_the_configuration() -> None:
+    config = small_config()
+    assert cores_per_worker(1) == (os.cpu_count() or 1)
+    assert cores_per_worker(10 * (os.cpu_count() or 1)) == 1
+    threaded = with_render_threads(config, 3)
+    assert threaded.render.blender.threads == 3
+    assert threaded.model_dump(exclude={"render"}) == config.model_dump(exclude={"render"})
+    assert config.render.blender.threads == 0  # the original is untouched
+    named = with_render_threads(threaded, 1)  # a count the user set is kept
+    assert named.render.blender.threads == 3

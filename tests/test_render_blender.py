@@ -194,6 +194,16 @@ def test_swapping_objects_matches_fresh_renderers_and_is_deterministic(scenes) -
     assert np.array_equal(fresh.depth, swapped.depth) and np.array_equal(fresh.mask, swapped.mask)
 
 
+def test_render_threads_do_not_change_the_pixels(scenes) -> None:
+    """Workers pick their Cycles thread count at run time, so it must not be part of the result."""
+    record, obj = scenes[0]
+    images = []
+    for threads in (1, 2):
+        _live.append(BlenderRenderer(RenderConfig(threads=threads)))
+        images.append(_live[-1].render(record, obj, resolution=96, samples=2).rgb)
+    assert images[0].tobytes() == images[1].tobytes()
+
+
 def test_the_table_texture_moves_as_the_scene_says(scenes) -> None:
     record, obj = scenes[0]
     renderer = shared_renderer()

@@ -93,7 +93,8 @@ def generate(
     seed: int | None = typer.Option(None, "--seed", help="Global seed (0)."),
     config_file: Path | None = typer.Option(None, "--config", help="TOML with any setting of any stage."),
     no_render: bool = typer.Option(False, "--no-render", help="Geometry only: ray-cast depth and mask."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (or Ray actors)."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Worker processes (or Ray actors); default: this machine's cores."),
     executor: str = typer.Option("local", "--executor", help="local (process pool) or ray."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
     shard: str | None = typer.Option(None, "--shard", help="i/N: this run does a deterministic 1/N."),
@@ -105,6 +106,7 @@ def generate(
     """
     from jacquard.generate import GenerateConfig
     from jacquard.generate import generate as run
+    from jacquard.pipeline.executors import default_workers
     from jacquard.pipeline.jobs import parse_shard
     from jacquard.progress import generation_progress, print_generation_summary
 
@@ -121,7 +123,7 @@ def generate(
         "render": {"enabled": False if no_render else None},
     })
     with generation_progress(console) as (on_plan, on_scene):
-        summary = run(objects, out, config, on_scene, workers=workers, executor=executor,
+        summary = run(objects, out, config, on_scene, workers=workers or default_workers(), executor=executor,
                       ray_address=ray_address, shard=shard, retry_failed=retry_failed, on_plan=on_plan)
     print_generation_summary(console, summary, out)
     if summary.failed:
@@ -133,7 +135,7 @@ def render(
     scenes: list[Path] = typer.Argument(..., help="scene.json files (or any file or prefix of a scene)."),
     out: Path | None = typer.Option(None, "--out", help="Write into this root instead of in place."),
     resolution: int | None = typer.Option(None, "--resolution", min=16, help="Another resolution (px)."),
-    samples: int | None = typer.Option(None, "--samples", min=1, help="Cycles samples for RGB (8)."),
+    samples: int | None = typer.Option(None, "--samples", min=1, help="Cycles samples for RGB (2)."),
     ir: str | None = typer.Option(None, "--ir", help="raycast (default) or blender: how IR is rendered."),
     config_file: Path | None = typer.Option(None, "--config", help="TOML; its [render] table is used."),
 ) -> None:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from jacquard.annotate.dedup import DedupConfig, deduplicate
+from jacquard.annotate.dedup import DedupConfig, KeptGrasps
 from jacquard.annotate.sampler import SamplerConfig, draw_candidates
 from jacquard.camera import Camera
 from jacquard.grasp import Grasp, GraspPose
@@ -30,7 +30,10 @@ class AnnotationConfig(BaseModel):
     sampler: SamplerConfig = Field(default_factory=SamplerConfig)
     dedup: DedupConfig = Field(default_factory=DedupConfig)
     first_jaw_m: float = Field(0.02, gt=0, description="jaw size of pass 1 (the paper's 2 cm)")
-    chunk: int = Field(250, ge=1, description="pass 1 tries candidates in chunks of this many")
+    chunk: int = Field(250, ge=1, description="pass 1 judges progress over chunks of this many candidates")
+    batch: int = Field(
+        25, ge=1, description="pass 1 simulates a chunk in batches of this many, skipping candidates that "
+        "duplicate a position kept by an earlier batch (speed only: the labels do not depend on it)")
     min_new_positions: int = Field(3, ge=1, description="a chunk finding fewer new positions is stale")
     stale_chunks: int = Field(
         2, ge=0, description="stop pass 1 after this many stale chunks in a row (0: try every candidate)"
@@ -88,20 +91,27 @@ def annotate_scene(
     located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
     # Pass 1: candidates with the first jaw size, chunk by chunk until no new position turns up.
     # Greedy dedup in input order makes the positions of a prefix a prefix of the positions, so
-    # stopping early changes only how many positions are found, never which ones come first.
+    # stopping early changes only how many positions are found, never which ones come first. For
+    # the same reason a candidate that duplicates a position already kept can never become one:
+    # it is skipped unsimulated (this changes no label, only the cost), batch by batch.
     results: list = []
-    good: list[tuple[Grasp, GraspPose]] = []
+    kept_grasps = KeptGrasps(config.dedup, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
-    stale = 0
+    successes = skipped = stale = 0
     for start in range(0, len(located), config.chunk):
-        part = located[start : start + config.chunk]
-        out = run_trials(scene, [p for _, p in part], physics=physics, gripper=gripper, trial=trial,
-                         jaw=first, nthread=config.threads)
-        results += out
-        good += [(g, p) for (g, p), r in zip(part, out, strict=True) if r.success]
+        chunk = located[start : start + config.chunk]
         before = len(kept)
-        # Near-duplicates go before pass 2, so they cost no more trials.
-        kept = [good[i] for i in deduplicate([g for g, _ in good], config.dedup, camera.width)]
+        for b in range(0, len(chunk), config.batch):
+            batch = [(g, p) for g, p in chunk[b : b + config.batch] if not kept_grasps.covers(g)]
+            skipped += min(config.batch, len(chunk) - b) - len(batch)
+            out = run_trials(scene, [p for _, p in batch], physics=physics, gripper=gripper,
+                             trial=trial, jaw=first, nthread=config.threads) if batch else []
+            results += out
+            for (g, p), r in zip(batch, out, strict=True):
+                successes += r.success
+                # Near-duplicates go before pass 2, so they cost no more trials.
+                if r.success and kept_grasps.add(g):
+                    kept.append((g, p))
         stale = stale + 1 if len(kept) - before < config.min_new_positions else 0
         if config.stale_chunks and stale >= config.stale_chunks:
             break
@@ -131,8 +141,9 @@ def annotate_scene(
         "candidates": len(candidates),
         "located": len(located),
         "pass1_tried": len(results),
+        "pass1_skipped_duplicates": skipped,
         "pass1_outcomes": dict(sorted(reasons.items())),
-        "pass1_successes": len(good),
+        "pass1_successes": successes,
         "positions": len(kept),
         "pass2_trials": len(tries),
         "pass2_successes": sum(r.success for r in results2),

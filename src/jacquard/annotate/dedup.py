@@ -23,26 +23,44 @@ class DedupConfig(BaseModel):
     opening_px: float = Field(25.0, ge=0, description="opening difference at 1024 px")
 
 
+class KeptGrasps:
+    """The representatives kept so far by greedy dedup, growing one grasp at a time.
+
+    ``covers(g)`` says whether ``g`` duplicates a kept grasp: such a grasp is dropped whatever comes
+    later, which lets annotation skip simulating candidates that could not add a position.
+    """
+
+    def __init__(self, config: DedupConfig, image_width: int = 1024) -> None:
+        s = image_width / 1024.0
+        self._position = config.position_px * s
+        self._angle = config.angle_deg
+        self._opening = config.opening_px * s
+        self._rows = np.zeros((0, 4))
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def covers(self, grasp: Grasp) -> bool:
+        if not len(self._rows):
+            return False
+        x, y, angle, opening = grasp.as_tuple()[:4]
+        k = self._rows
+        return bool(np.any((np.hypot(k[:, 0] - x, k[:, 1] - y) < self._position)
+                           & (np.abs((k[:, 2] - angle + 90.0) % 180.0 - 90.0) < self._angle)
+                           & (np.abs(k[:, 3] - opening) < self._opening)))
+
+    def add(self, grasp: Grasp) -> bool:
+        """Keep ``grasp`` unless it is covered; returns whether it was kept."""
+        if self.covers(grasp):
+            return False
+        self._rows = np.vstack([self._rows, np.array(grasp.as_tuple()[:4], dtype=float)])
+        return True
+
+
 def deduplicate(grasps: Sequence[Grasp], config: DedupConfig, image_width: int = 1024) -> list[int]:
     """Indices of the grasps kept, in input order: a grasp is dropped if it duplicates one kept before.
 
     Greedy in input order, so the result is deterministic and the first of a cluster stands for it.
     """
-    if not grasps:
-        return []
-    s = image_width / 1024.0
-    a = np.array([g.as_tuple()[:4] for g in grasps], dtype=float)
-    kept: list[int] = []
-    kept_rows = np.zeros((0, 4))
-    for i, row in enumerate(a):
-        if len(kept_rows):
-            d_pos = np.hypot(kept_rows[:, 0] - row[0], kept_rows[:, 1] - row[1])
-            d_ang = np.abs((kept_rows[:, 2] - row[2] + 90.0) % 180.0 - 90.0)
-            d_open = np.abs(kept_rows[:, 3] - row[3])
-            dup = ((d_pos < config.position_px * s) & (d_ang < config.angle_deg)
-                   & (d_open < config.opening_px * s))
-            if dup.any():
-                continue
-        kept.append(i)
-        kept_rows = np.vstack([kept_rows, row])
-    return kept
+    kept = KeptGrasps(config, image_width)
+    return [i for i, g in enumerate(grasps) if kept.add(g)]

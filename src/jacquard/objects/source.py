@@ -28,7 +28,7 @@ from jacquard.objects.normalize import canonical_frame, draw_longest_side, mass_
 from jacquard.objects.shapenet import ShapeNetEntry, is_shapenet_root, load_shapenet_mesh, read_catalogue
 from jacquard.objects.types import PreparedObject
 
-DEFAULT_BUILTIN_COUNT = 10
+DEFAULT_BUILTIN_COUNT = 3  # the no-argument run: 3 objects × 5 scenes fit in 10 min on 2 cores
 _BUILTIN = re.compile(r"^builtin(?::(\d+))?$")
 
 SizeMass = tuple[float, float]

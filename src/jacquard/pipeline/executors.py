@@ -7,15 +7,21 @@ finish (in any order); outputs depend only on the job, never on where or when it
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from jacquard.generate import GenerateConfig, SceneOutcome
 from jacquard.pipeline.jobs import SceneJob
-from jacquard.pipeline.worker import Worker, init_process, run_in_process
+from jacquard.pipeline.worker import Worker, cores_per_worker, init_process, run_in_process
 
 EXECUTORS = ("local", "ray")
+
+
+def default_workers() -> int:
+    """One worker per core: each runs one scene at a time, and its trials on one thread."""
+    return os.cpu_count() or 1
 
 
 def run_sequential(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig) -> Iterator[SceneOutcome]:
@@ -28,8 +34,8 @@ def run_local(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig, worke
               ) -> Iterator[SceneOutcome]:
     """A pool of spawned processes; at most ``2 × workers`` jobs queued, so a kill loses little."""
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_process,
-                             initargs=(str(out), config.model_dump_json())) as pool:
+    initargs = (str(out), config.model_dump_json(), cores_per_worker(workers))
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_process, initargs=initargs) as pool:
         pending = set()
         queue = iter(jobs)
         for job in queue:
@@ -68,7 +74,7 @@ def run_ray(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig, workers
 
 class _RayWorker:
     def __init__(self, out: str, config_json: str) -> None:
-        self.worker = Worker(out, GenerateConfig.model_validate_json(config_json))
+        self.worker = Worker(out, GenerateConfig.model_validate_json(config_json), cores=1)  # num_cpus=1
 
     def run(self, job: SceneJob) -> SceneOutcome:
         return self.worker.run(job)

@@ -21,12 +21,30 @@ from jacquard.pipeline.jobs import SceneJob
 OBJECT_CACHE_SIZE = 4
 
 
-class Worker:
-    """Runs scene jobs for one output folder and configuration."""
+def cores_per_worker(workers: int) -> int:
+    """This machine's cores shared out among ``workers`` processes (at least one each)."""
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
 
-    def __init__(self, out: str | Path, config: GenerateConfig) -> None:
+
+def with_render_threads(config: GenerateConfig, threads: int) -> GenerateConfig:
+    """``config`` with Cycles on ``threads`` threads, unless it already names a count.
+
+    Thread counts never change the pixels (tested), so a worker may choose its own without the
+    dataset's configuration changing; N workers with all-core Blenders would only fight for cores.
+    """
+    blender = config.render.blender
+    if blender.threads or threads <= 0:
+        return config
+    render = config.render.model_copy(update={"blender": blender.model_copy(update={"threads": threads})})
+    return config.model_copy(update={"render": render})
+
+
+class Worker:
+    """Runs scene jobs for one output folder and configuration, on ``cores`` cores (0: all)."""
+
+    def __init__(self, out: str | Path, config: GenerateConfig, cores: int = 0) -> None:
         self.out = Path(out)
-        self.config = config
+        self.config = with_render_threads(config, cores)
         self._objects: OrderedDict[str, PreparedObject | Exception] = OrderedDict()
 
     def prepare(self, job: SceneJob) -> PreparedObject:
@@ -73,11 +91,11 @@ def die_with_parent() -> None:
 _worker: Worker | None = None
 
 
-def init_process(out: str, config_json: str) -> None:
+def init_process(out: str, config_json: str, cores: int) -> None:
     """Process-pool initializer: one Worker per process."""
     global _worker
     die_with_parent()
-    _worker = Worker(out, GenerateConfig.model_validate_json(config_json))
+    _worker = Worker(out, GenerateConfig.model_validate_json(config_json), cores)
 
 
 def run_in_process(job: SceneJob) -> SceneOutcome:

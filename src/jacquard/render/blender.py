@@ -72,13 +72,22 @@ class RenderError(JacquardError):
 
 
 class RenderConfig(BaseModel):
-    """How images are rendered (saved with the dataset: these settings change the pixels)."""
+    """How images are rendered (saved with the dataset: these settings change the pixels).
+
+    The defaults are the cheapest that still look clean at 1024² (compared against 64 spp by eye and
+    by error, ``benchmarks/bench_render.py --quality``): Cycles' cost here is almost all per sample
+    (about 1.5–5 CPU s per sample at 1024², by how much of the view the object fills), and OIDN at
+    2 spp is within about one 8-bit level of a 64 spp reference. Raise ``samples`` and
+    ``denoise_quality`` for hero images, not for training data.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    samples: int = Field(8, ge=1, description="Cycles samples per RGB pixel (denoised)")
+    samples: int = Field(2, ge=1, description="Cycles samples per RGB pixel (denoised)")
     denoise: bool = Field(True, description="OpenImageDenoise on RGB (never on IR)")
     denoise_prefilter: Literal["NONE", "FAST", "ACCURATE"] = "FAST"
+    denoise_quality: Literal["FAST", "BALANCED", "HIGH"] = Field(
+        "FAST", description="OIDN model: FAST costs ~1.5 CPU s at 1024², HIGH ~3 s more")
     max_bounces: int = Field(4, ge=0, description="light path bounces (all kinds)")
     filter_width_px: float = Field(1.5, ge=0.01, description="Blackman-Harris pixel filter")
     device: Literal["auto", "cpu"] = Field("auto", description="auto: a GPU when Cycles finds one")
@@ -376,6 +385,7 @@ class BlenderRenderer:
         cycles.volume_bounces = 0
         cycles.denoiser = "OPENIMAGEDENOISE"
         cycles.denoising_prefilter = self.config.denoise_prefilter
+        cycles.denoising_quality = self.config.denoise_quality
         layer = scene.view_layers[0]
         layer.use_pass_z = True
         layer.use_pass_object_index = True

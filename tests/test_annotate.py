@@ -1,0 +1,81 @@
+"""Annotation passes: skipping covered candidates saves trials without changing a single label."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jacquard.annotate.annotate import AnnotationConfig, annotate_scene, grasp_pose
+from jacquard.annotate.dedup import deduplicate
+from jacquard.annotate.sampler import SamplerConfig, draw_candidates
+from jacquard.camera import jacquard_camera
+from jacquard.generate import GenerateConfig
+from jacquard.grasp import Grasp
+from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.raycast import MeshRaycaster
+from jacquard.sim.settle import settle
+from jacquard.sim.trial import SceneState, run_trials
+
+RES = 256
+
+
+@pytest.fixture(scope="module")
+def box_scene():
+    config = GenerateConfig()
+    ref = resolve_objects("builtin:1", seed=0)[0]
+    obj = prepare_object(ref, 1, config.objects)
+    pose = settle(obj, 2, config.physics, config.settle).require().pose
+    camera = jacquard_camera(RES)
+    depth, mask = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces).render(
+        camera, (pose.position, pose.quaternion))
+    return obj, pose, camera, depth.astype(np.float32), mask, config
+
+
+def _config(batch: int) -> AnnotationConfig:
+    return AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=40, batch=batch,
+                            min_new_positions=2, stale_chunks=2)
+
+
+def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tuple]:
+    """Pass 1 as first written: every candidate of a chunk simulated, then dedup over all successes."""
+    obj, pose, camera, depth, mask, gen = box_scene
+    candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(5))
+    located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+    good: list[Grasp] = []
+    kept: list[Grasp] = []
+    stale = 0
+    for start in range(0, len(located), config.chunk):
+        part = located[start : start + config.chunk]
+        out = run_trials(SceneState(obj, pose), [p for _, p in part], physics=gen.physics,
+                         gripper=gen.gripper, trial=gen.trial, jaw=0.02)
+        good += [g for (g, _), r in zip(part, out, strict=True) if r.success]
+        before = len(kept)
+        kept = [good[i] for i in deduplicate(good, config.dedup, camera.width)]
+        stale = stale + 1 if len(kept) - before < config.min_new_positions else 0
+        if stale >= config.stale_chunks:
+            break
+    return [g.as_tuple()[:4] for g in kept]
+
+
+def _annotate(box_scene, batch: int):
+    obj, pose, camera, depth, mask, gen = box_scene
+    return annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(5), _config(batch),
+                          gen.physics, gen.gripper, gen.trial)
+
+
+def test_skipping_covered_candidates_changes_the_cost_not_the_labels(box_scene) -> None:
+    whole_chunks = _annotate(box_scene, batch=40)  # skips only across chunks
+    small_batches = _annotate(box_scene, batch=4)
+    assert small_batches.grasps == whole_chunks.grasps
+    assert small_batches.pose_records() == whole_chunks.pose_records()
+    assert whole_chunks.stats["positions"] >= 3
+    # fewer simulated trials for the same labels, and the skipped ones are counted
+    assert small_batches.stats["pass1_tried"] < whole_chunks.stats["pass1_tried"]
+    assert small_batches.stats["pass1_skipped_duplicates"] > whole_chunks.stats["pass1_skipped_duplicates"]
+    tried = small_batches.stats["pass1_tried"] + small_batches.stats["pass1_skipped_duplicates"]
+    assert tried <= small_batches.stats["located"]
+
+    first_jaw = [g.as_tuple()[:4] for g, j in
+                 zip(small_batches.grasps, small_batches.jaws_m, strict=True) if j == 0.02]
+    expected = _positions_without_skipping(box_scene, _config(batch=4))
+    assert np.allclose(np.array(first_jaw), np.array(expected))
