@@ -10,7 +10,9 @@ import dataclasses
 import importlib.util
 import json
 import math
+import multiprocessing
 import os
+import sys
 import warnings
 from pathlib import Path
 
@@ -243,6 +245,19 @@ def test_render_failure_names_the_scene(scenes) -> None:
 def test_blender_keeps_its_files_in_the_project_cache() -> None:
     shared_renderer()
     assert os.environ["BLENDER_USER_RESOURCES"] == str(blender_user_dir())
+
+
+def _blender_version_in_child() -> str:
+    from jacquard.render.blender import import_bpy
+
+    return import_bpy().app.version_string
+
+
+def test_a_spawned_worker_imports_blender_after_the_parent_did() -> None:
+    """A spawned child inherits the parent's sys.path, Blender's script folders included."""
+    shared_renderer()  # bpy is imported here
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        assert pool.apply(_blender_version_in_child) == sys.modules["bpy"].app.version_string
 
 
 # --- the object's own textures ----------------------------------------------------------------------

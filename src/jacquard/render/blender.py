@@ -166,9 +166,27 @@ def blender_user_dir() -> Path:
     return default_cache_dir().parent / "blender"
 
 
+def _drop_inherited_blender_paths() -> None:
+    """Remove Blender's script folders from ``sys.path`` before a first import of ``bpy``.
+
+    A spawned process starts with its parent's ``sys.path``; once the parent imported ``bpy``, that
+    holds Blender's script folders, whose inner ``bpy`` package shadows the real module
+    ("No module named '_bpy'"). Importing ``bpy`` puts them back.
+    """
+    user = str(blender_user_dir())
+
+    def blender_owned(entry: str) -> bool:
+        parts = Path(entry).parts
+        inside_bpy = any(parts[i] == "bpy" and parts[i + 2] == "scripts" for i in range(len(parts) - 2))
+        return inside_bpy or entry.startswith(user)
+
+    sys.path[:] = [p for p in sys.path if not blender_owned(p)]
+
+
 def import_bpy() -> Any:
     """``bpy``, with its user folder in the project cache when this is its first import."""
     if "bpy" not in sys.modules:
+        _drop_inherited_blender_paths()
         os.environ.setdefault("BLENDER_USER_RESOURCES", str(blender_user_dir()))
     elif "BLENDER_USER_RESOURCES" not in os.environ:
         log.debug("bpy was imported before jacquard: Blender keeps its user files in ~/.config/blender")
