@@ -10,6 +10,12 @@ does. Objects are prepared once before timing so the decomposition cache is warm
 Afterwards the folders are compared file for file (the manifest and card record timings and are left
 out): the worker count must not change a byte of the dataset.
 
+The ceiling: this machine's cores are virtual and may not run N busy processes N times as fast as
+one (on the 2-core machine here the host took ~25% of the CPU time back when both were busy). So
+the same run measures what N processes running grasp trials alone (no pipeline: no Blender, no
+files) gain over one, before and after the generations, and prints the speed-up beside it; and
+each scene's CPU seconds in its worker, which stay the same when the code scales and the cores don't.
+
 Projected cost of a Jacquard-size run: 54,000 scenes × (wall seconds × workers / scenes) of the
 largest worker count, in core-hours (on this machine's cores; a scene that fails costs its time too).
 """
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import multiprocessing
 import os
 import tempfile
 import time
@@ -26,8 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from jacquard.generate import GenerateConfig, GenerateSummary, derive_seed
+from jacquard.grasp import GraspPose
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.pipeline.run import generate_dataset
+from jacquard.sim.settle import settle
+from jacquard.sim.testing import box
+from jacquard.sim.trial import GraspSimulator
 
 JACQUARD_SCENES = 54_000
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
@@ -37,6 +48,35 @@ def tree_digest(root: Path) -> dict[str, str]:
     """Relative path → SHA-256 of every dataset file (timing records excluded)."""
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file() and p.name not in TIMING_FILES}
+
+
+def trial_workload(trials: int = 60) -> float:
+    """Wall seconds of ``trials`` grasp trials (a settled box, one top-down grasp), on one core.
+
+    The generation's own dominant work, so the ceiling reflects how *it* scales on these cores
+    (dense physics shares a core's caches and units worse than, say, an interpreter loop).
+    """
+    obj = box(0.08, 0.04, 0.03)
+    pose = settle(obj, 0).require().pose
+    across = pose.rotation @ np.array([0.0, 1.0, 0.0])
+    top = float(max((h @ pose.rotation.T + pose.position)[:, 2].max() for h in obj.hulls))
+    grasp = GraspPose([*pose.position[:2], top], [0.0, 0.0, -1.0], [across[0], across[1], 0.0], 0.04, 0.02)
+    sim = GraspSimulator(obj, 0.02)
+    t0 = time.perf_counter()
+    sim.run_batch(pose, [grasp] * trials)
+    return time.perf_counter() - t0
+
+
+def machine_ceiling(processes: int, rounds: int = 3) -> float:
+    """How much faster ``processes`` processes get the same trials done than one (median of rounds)."""
+    ratios = []
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        pool.map(trial_workload, [5] * processes, chunksize=1)  # imports and model building
+        for _ in range(rounds):
+            alone = pool.apply(trial_workload)
+            together = max(pool.map(trial_workload, [60] * processes, chunksize=1))
+            ratios.append(processes * alone / together)
+    return float(np.median(ratios))
 
 
 def stage_means(summary: GenerateSummary) -> dict[str, float]:
@@ -63,6 +103,8 @@ def main() -> None:
     for ref in resolve_objects(args.objects, seed=config.seed):  # warm the decomposition cache
         prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
 
+    top = max(args.workers)
+    ceiling_before = machine_ceiling(top)
     base = args.keep or Path(tempfile.mkdtemp(prefix="jacquard-bench-generate-"))
     print(f"{args.objects} × {args.scenes_per_object} scenes at {args.resolution}², "
           f"{config.annotation.sampler.candidates} candidates, {os.cpu_count()} cores, "
@@ -75,10 +117,12 @@ def main() -> None:
         runs[workers] = (time.perf_counter() - t0, summary)
         wall = runs[workers][0]
         n = len(summary.ran)
+        cpu = np.mean([s.cpu_seconds for s in summary.ran])
         print(f"workers {workers}: {n} scenes ({summary.ok} ok, {len(summary.failed)} without grasps "
-              f"or failed) in {wall:.1f} s → {wall / n:.1f} s/scene wall, "
-              f"{wall * workers / n:.1f} core-s/scene; load average {os.getloadavg()[0]:.2f}")
+              f"or failed) in {wall:.1f} s → {wall / n:.1f} s/scene wall, CPU {cpu:.1f} s/scene "
+              f"(worker processes); load average {os.getloadavg()[0]:.2f}")
 
+    ceiling = (ceiling_before + machine_ceiling(top)) / 2
     first = args.workers[0]
     wall1, summary1 = runs[first]
     print(f"\nseconds per scene by stage ({first} worker{'s' if first > 1 else ''}, "
@@ -96,7 +140,10 @@ def main() -> None:
         ideal = workers / first
         print(f"speed-up {first} → {workers} workers: {speedup:.2f}× (ideal {ideal:.0f}×, "
               f"efficiency {speedup / ideal:.0%}; target ≥ 1.7× for 1 → 2)")
-    top = max(args.workers)
+    print(f"this machine's own ceiling, {top} busy processes vs 1: {ceiling:.2f}× "
+          f"(before the runs {ceiling_before:.2f}×, after {2 * ceiling - ceiling_before:.2f}×)")
+    if first == 1 and top > 1:
+        print(f"speed-up 1 → {top} workers / ceiling: {wall1 / runs[top][0] / ceiling:.0%}")
     wall, summary = runs[top]
     core_s = wall * top / len(summary.ran)
     print(f"projected Jacquard-size run ({JACQUARD_SCENES:,} scenes) at {top} workers' throughput: "

@@ -110,12 +110,15 @@ def test_half_written_scene_is_invisible_and_redone(reference, tmp_path):
     generate(SPEC, out, same_as_cli())
     victim = next(iter(JacquardDataset(out)))
     victim.path("grasps").unlink()  # as if killed before the last rename
+    leftover = victim.path("grasps").parent / f".{victim.name}_grasps.txt.k1ll3d.tmp"
+    leftover.write_text("half a line")  # what atomic_path leaves when killed mid-write
     (out / "manifest.jsonl").unlink()
     assert victim.name not in [s.name for s in JacquardDataset(out)]
     summary = generate(SPEC, out, same_as_cli())
     redone = [s for s in summary.scenes if not s.skipped]
     assert [f"{s.k}_{s.object}" for s in redone if s.status == "ok"] == [victim.name]
     assert len(read_manifest(out)) == 6  # records of scenes found on disk were recovered
+    assert not leftover.exists()
     assert scene_files(out) == scene_files(reference)
 
 

@@ -114,10 +114,11 @@ class SceneOutcome:
     status: str  # "ok", "no_grasps" or "failed"
     grasps: int = 0
     positions: int = 0
-    seconds: dict[str, float] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)  # wall seconds per stage
     error: str | None = None
     stats: dict = field(default_factory=dict)
     skipped: bool = False  # finished by an earlier run (resume)
+    cpu_seconds: float = 0.0  # CPU time of the worker process on this scene, all threads
 
 
 @dataclass

@@ -57,7 +57,7 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
                  "cpu s / scene"):
         t.add_column(name, justify="right")
     wall = summary.wall_seconds
-    cpu = sum(sum(s.seconds.values()) for s in ran)
+    cpu = sum(s.cpu_seconds for s in ran)  # the worker process's CPU time, all its threads
     t.add_row(str(summary.ok), str(len(summary.failed)), str(len(scenes) - len(ran)),
               str(sum(s.grasps for s in scenes)), str(sum(s.positions for s in scenes)),
               f"{60 * len(ran) / wall:.1f}" if wall > 0 and ran else "-",

@@ -83,6 +83,30 @@ class MeshRaycaster:
         depth = np.where(mask, object_depth, plane)
         return depth.astype(np.float32), mask
 
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First hit of rays ``origins + t · directions`` in the mesh's own frame.
+
+        Returns ``t`` (in units of each direction's length, ``inf`` where missed) and the triangle
+        index (-1 where missed). Embree finds the triangle; ``t`` is then recomputed in float64 from
+        the triangle's plane, since Embree works in float32.
+        ``origins`` may be one point for all rays.
+        """
+        d = np.ascontiguousarray(directions, dtype=float)
+        o = np.ascontiguousarray(np.broadcast_to(np.asarray(origins, dtype=float), d.shape))
+        tri = self._intersector.intersects_first(o, d)
+        t = np.full(len(d), np.inf)
+        hit = np.flatnonzero(tri >= 0)
+        n = self._normals[tri[hit]]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            th = (self._offsets[tri[hit]] - np.einsum("ij,ij->i", n, o[hit])) / np.einsum(
+                "ij,ij->i", n, d[hit])
+        t[hit] = np.where(np.isfinite(th) & (th > 0), th, np.inf)
+        return t, np.where(np.isfinite(t), tri, -1)
+
+    def triangle_normals(self, triangles: np.ndarray) -> np.ndarray:
+        """Normals (object frame, not unit length, outward for a consistently wound mesh)."""
+        return self._normals[triangles]
+
     def object_depth(
         self, camera: Camera, pose: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None
     ) -> np.ndarray:
@@ -93,15 +117,7 @@ class MeshRaycaster:
         # World ray: position + t · R_cam d; into the object frame with the inverse pose.
         directions = rays_cam @ (rotation.T @ camera.rotation).T
         origin = rotation.T @ (camera.position - translation)
-        origins = np.broadcast_to(origin, directions.shape)
-        tri = self._intersector.intersects_first(np.ascontiguousarray(origins), directions)
-        depth = np.full(len(directions), np.inf)
-        hit = np.flatnonzero(tri >= 0)
-        n = self._normals[tri[hit]]
-        denom = np.einsum("ij,ij->i", n, directions[hit])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (self._offsets[tri[hit]] - n @ origin) / denom
-        depth[hit] = np.where(np.isfinite(t) & (t > 0), t, np.inf)
+        depth, _ = self.intersect(origin, directions)
         return depth.reshape(camera.height, camera.width)
 
 

@@ -3,7 +3,8 @@
 Resume: a scene is finished when its files are all there (``grasps.txt`` is written last) or when the
 manifest records it as ``no_grasps``/``failed`` (``retry_failed`` redoes those). A scene found on
 disk without a manifest record (the run was killed between writing and recording) gets its record
-back from its ``scene.json``.
+back from its ``scene.json``. Temporary files of unfinished scenes (``atomic_path`` leaves them hidden
+when killed mid-write) are deleted before those scenes are redone.
 """
 
 from __future__ import annotations
@@ -28,6 +29,15 @@ def scene_on_disk(out: Path, job: SceneJob) -> Path | None:
     grasps = folder / f"{job.name}_{SCENE_FILES['grasps']}"
     scene = folder / f"{job.name}_{SCENE_FILES['scene']}"
     return scene if grasps.is_file() and scene.is_file() else None
+
+
+def remove_leftovers(out: Path, job: SceneJob) -> int:
+    """Delete the hidden temporary files a killed run left for a scene about to be redone."""
+    removed = 0
+    for leftover in (out / job.ref.name).glob(f".{job.name}_*.tmp"):
+        leftover.unlink(missing_ok=True)
+        removed += 1
+    return removed
 
 
 def recovered_outcome(job: SceneJob, scene_json: Path) -> SceneOutcome:
@@ -74,6 +84,7 @@ def generate_dataset(
                 outcomes.append(SceneOutcome(job.ref.name, job.k, rec["status"], error=rec.get("error"),
                                              skipped=True))
             else:
+                remove_leftovers(out, job)
                 todo.append(job)
         if on_plan:
             on_plan(len(jobs), len(todo))

@@ -10,6 +10,7 @@ import ctypes
 import os
 import signal
 import sys
+import time
 from collections import OrderedDict
 from pathlib import Path
 
@@ -66,14 +67,13 @@ class Worker:
 
     def run(self, job: SceneJob) -> SceneOutcome:
         """One scene, never raising: failures come back as outcomes with a reason."""
+        cpu = time.process_time()
         try:
-            obj = self.prepare(job)
+            outcome = generate_scene(self.prepare(job), job.k, self.out, self.config)
         except Exception as e:
-            return SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
-        try:
-            return generate_scene(obj, job.k, self.out, self.config)
-        except Exception as e:
-            return SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+            outcome = SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+        outcome.cpu_seconds = time.process_time() - cpu
+        return outcome
 
 
 def die_with_parent() -> None:

@@ -59,22 +59,12 @@ def first_hits(
     """First hit of world rays ``origins + t · directions`` on the mesh placed by ``transform``.
 
     Returns ``t`` (in units of each direction's length, ``inf`` where missed) and the triangle index
-    (-1 where missed). As in :class:`MeshRaycaster`, Embree finds the triangle and ``t`` is then
-    recomputed in float64 from the triangle's plane.
+    (-1 where missed), as :meth:`MeshRaycaster.intersect` does in the object's frame.
     """
     rotation, translation = transform[:3, :3], transform[:3, 3]
     o = (np.asarray(origins, float) - translation) @ rotation  # world → object frame
     d = np.asarray(directions, float) @ rotation
-    tri = raycaster._intersector.intersects_first(o, d)
-    t = np.full(len(d), np.inf)
-    hit = np.flatnonzero(tri >= 0)
-    n = raycaster._normals[tri[hit]]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        th = (raycaster._offsets[tri[hit]] - np.einsum("ij,ij->i", n, o[hit])) / np.einsum(
-            "ij,ij->i", n, d[hit]
-        )
-    t[hit] = np.where(np.isfinite(th) & (th > 0), th, np.inf)
-    return t, np.where(np.isfinite(t), tri, -1)
+    return raycaster.intersect(o, d)
 
 
 @dataclass(frozen=True)
@@ -178,7 +168,7 @@ class IRScene:
                                  d.reshape(-1, 3), self.transform)
             to, tri = to.reshape(d.shape[:2]), tri.reshape(d.shape[:2])
             front = to < t[rect]
-            n = self.raycaster._normals[tri[front]] @ self.transform[:3, :3].T
+            n = self.raycaster.triangle_normals(tri[front]) @ self.transform[:3, :3].T
             n /= np.linalg.norm(n, axis=1, keepdims=True)
             n[np.einsum("ij,ij->i", n, d[front]) > 0] *= -1  # face the viewer
             t[rect][front] = to[front]
