@@ -12,8 +12,8 @@ out): the worker count must not change a byte of the dataset.
 
 The ceiling: this machine's cores are virtual and may not run N busy processes N times as fast as
 one (on the 2-core machine here the host took ~25% of the CPU time back when both were busy). So
-the same run measures what N processes running grasp trials alone (no pipeline: no Blender, no
-files) gain over one, before and after the generations, and prints the speed-up beside it; and
+the same run measures what N processes labelling a scene alone (no pipeline: no Blender, no files)
+gain over one, before and after the generations, and prints the speed-up beside it; and
 each scene's CPU seconds in its worker, which stay the same when the code scales and the cores don't.
 
 Projected cost of a Jacquard-size run: 54,000 scenes × (wall seconds × workers / scenes) of the
@@ -23,6 +23,7 @@ largest worker count, in core-hours (on this machine's cores; a scene that fails
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import multiprocessing
 import os
@@ -32,13 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
+from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
+from jacquard.annotate.sampler import SamplerConfig
+from jacquard.camera import jacquard_camera
 from jacquard.generate import GenerateConfig, GenerateSummary, derive_seed
-from jacquard.grasp import GraspPose
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.pipeline.run import generate_dataset
+from jacquard.raycast import MeshRaycaster
 from jacquard.sim.settle import settle
-from jacquard.sim.testing import box
-from jacquard.sim.trial import GraspSimulator
 
 JACQUARD_SCENES = 54_000
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
@@ -50,20 +52,30 @@ def tree_digest(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*")) if p.is_file() and p.name not in TIMING_FILES}
 
 
-def trial_workload(trials: int = 60) -> float:
-    """Wall seconds of ``trials`` grasp trials (a settled box, one top-down grasp), on one core.
+@functools.cache
+def _workload_scene(spec: str, index: int) -> tuple:
+    config = GenerateConfig()
+    ref = resolve_objects(spec, seed=0)[index]
+    obj = prepare_object(ref, derive_seed(0, ref.name, "object"), config.objects)
+    pose = settle(obj, derive_seed(0, ref.name, 0, "settle"), config.physics, config.settle).require().pose
+    camera = jacquard_camera()
+    caster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+    depth, mask = caster.render(camera, (pose.position, pose.quaternion))
+    return obj, pose, camera, depth, mask, config
 
-    The generation's own dominant work, so the ceiling reflects how *it* scales on these cores
-    (dense physics shares a core's caches and units worse than, say, an interpreter loop).
+
+def trial_workload(candidates: int = 100, spec: str = "builtin:5", index: int = 4) -> float:
+    """Wall seconds of labelling one scene (the ring, ``candidates`` candidates) on one core.
+
+    The generation's dominant work on a real object: dense physics shares a core's caches and units
+    far worse than a small model does (measured here: 1.9× for a box's trials on 2 busy cores, 1.5×
+    for this), so the ceiling must be measured on this.
     """
-    obj = box(0.08, 0.04, 0.03)
-    pose = settle(obj, 0).require().pose
-    across = pose.rotation @ np.array([0.0, 1.0, 0.0])
-    top = float(max((h @ pose.rotation.T + pose.position)[:, 2].max() for h in obj.hulls))
-    grasp = GraspPose([*pose.position[:2], top], [0.0, 0.0, -1.0], [across[0], across[1], 0.0], 0.04, 0.02)
-    sim = GraspSimulator(obj, 0.02)
+    obj, pose, camera, depth, mask, config = _workload_scene(spec, index)
+    annotation = AnnotationConfig(sampler=SamplerConfig(candidates=candidates), stale_chunks=0)
     t0 = time.perf_counter()
-    sim.run_batch(pose, [grasp] * trials)
+    annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(0), annotation,
+                   config.physics, config.gripper, config.trial)
     return time.perf_counter() - t0
 
 
@@ -71,10 +83,10 @@ def machine_ceiling(processes: int, rounds: int = 3) -> float:
     """How much faster ``processes`` processes get the same trials done than one (median of rounds)."""
     ratios = []
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
-        pool.map(trial_workload, [5] * processes, chunksize=1)  # imports and model building
+        pool.map(trial_workload, [5] * processes, chunksize=1)  # imports, object and models
         for _ in range(rounds):
             alone = pool.apply(trial_workload)
-            together = max(pool.map(trial_workload, [60] * processes, chunksize=1))
+            together = max(pool.map(trial_workload, [100] * processes, chunksize=1))
             ratios.append(processes * alone / together)
     return float(np.median(ratios))
 
