@@ -1,7 +1,7 @@
 """Benchmark: seconds per generated scene by stage, the 1 → N worker speed-up, and a Jacquard-size cost.
 
 Run: ``python benchmarks/bench_generate.py [--objects builtin:6] [--scenes-per-object 2]
-[--resolution 1024] [--workers 1 2] [--keep DIR]``
+[--resolution 1024] [--workers 1 2] [--rounds 1] [--keep DIR]``
 
 The same jobs (default settings: 1024², 2000 candidates, rendering on) are generated once per worker
 count, each into its own folder, in this one process's run, so the ratios compare like with like on a
@@ -16,7 +16,10 @@ the same run measures what N processes labelling a scene alone (no pipeline: no 
 gain over one, before and after the generations, and prints the speed-up beside it; and
 each scene's CPU seconds in its worker, which stay the same when the code scales and the cores don't.
 
-Projected cost of a Jacquard-size run: 54,000 scenes × (wall seconds × workers / scenes) of the
+``--rounds R`` repeats the runs in alternating order (1 2, 2 1, ...) and reports medians, since the
+machine's speed drifts over minutes.
+
+Projected cost of a Jacquard-size run: 54,000 scenes × (median wall seconds × workers / scenes) of the
 largest worker count, in core-hours (on this machine's cores; a scene that fails costs its time too).
 """
 
@@ -105,7 +108,8 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--candidates", type=int, default=None, help="default: the sampler's (2000)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--keep", type=Path, help="generate here (one sub-folder per worker count)")
+    ap.add_argument("--rounds", type=int, default=1, help="repeat the runs, alternating their order")
+    ap.add_argument("--keep", type=Path, help="generate here (a sub-folder per round and worker count)")
     args = ap.parse_args()
 
     overrides: dict = {"scenes_per_object": args.scenes_per_object, "resolution": args.resolution}
@@ -121,42 +125,48 @@ def main() -> None:
     print(f"{args.objects} × {args.scenes_per_object} scenes at {args.resolution}², "
           f"{config.annotation.sampler.candidates} candidates, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f}; output in {base}")
-    runs: dict[int, tuple[float, GenerateSummary]] = {}
-    for workers in args.workers:
-        out = base / f"workers-{workers}"
-        t0 = time.perf_counter()
-        summary = generate_dataset(args.objects, out, config, workers=workers)
-        runs[workers] = (time.perf_counter() - t0, summary)
-        wall = runs[workers][0]
-        n = len(summary.ran)
-        cpu = np.mean([s.cpu_seconds for s in summary.ran])
-        print(f"workers {workers}: {n} scenes ({summary.ok} ok, {len(summary.failed)} without grasps "
-              f"or failed) in {wall:.1f} s → {wall / n:.1f} s/scene wall, CPU {cpu:.1f} s/scene "
-              f"(worker processes); load average {os.getloadavg()[0]:.2f}")
+    runs: dict[int, list[tuple[float, GenerateSummary]]] = {w: [] for w in args.workers}
+    for r in range(args.rounds):  # A B, then B A, ...: slow drifts of the machine cancel out
+        for workers in args.workers if r % 2 == 0 else args.workers[::-1]:
+            out = base / f"round-{r}" / f"workers-{workers}"
+            t0 = time.perf_counter()
+            summary = generate_dataset(args.objects, out, config, workers=workers)
+            wall = time.perf_counter() - t0
+            runs[workers].append((wall, summary))
+            n = len(summary.ran)
+            cpu = np.mean([s.cpu_seconds for s in summary.ran])
+            print(f"round {r}, workers {workers}: {n} scenes ({summary.ok} ok, {len(summary.failed)} "
+                  f"without grasps or failed) in {wall:.1f} s → {wall / n:.1f} s/scene wall, CPU "
+                  f"{cpu:.1f} s/scene (worker processes); load average {os.getloadavg()[0]:.2f}")
 
     ceiling = (ceiling_before + machine_ceiling(top)) / 2
     first = args.workers[0]
-    wall1, summary1 = runs[first]
-    print(f"\nseconds per scene by stage ({first} worker{'s' if first > 1 else ''}, "
+    wall1, summary1 = runs[first][0]
+    print(f"\nseconds per scene by stage ({first} worker{'s' if first > 1 else ''}, round 0, "
           f"mean over {len(summary1.ran)} scenes):")
     means = stage_means(summary1)
     for stage, seconds in means.items():
         print(f"  {stage:12s} {seconds:7.2f}")
     print(f"  {'sum':12s} {sum(means.values()):7.2f}   (wall per scene {wall1 / len(summary1.ran):.2f})")
 
-    digests = {w: tree_digest(base / f"workers-{w}") for w in args.workers}
-    same = all(d == digests[first] for d in digests.values())
-    print(f"\nidentical datasets across worker counts: {same} ({len(digests[first])} files)")
+    digests = [tree_digest(base / f"round-{r}" / f"workers-{w}") for r in range(args.rounds)
+               for w in args.workers]
+    same = all(d == digests[0] for d in digests)
+    print(f"\nidentical datasets across worker counts and rounds: {same} ({len(digests[0])} files)")
+    speedups = {}
     for workers in args.workers[1:]:
-        speedup = wall1 / runs[workers][0]
+        per_round = [a[0] / b[0] for a, b in zip(runs[first], runs[workers], strict=True)]
+        speedups[workers] = float(np.median(per_round))
         ideal = workers / first
-        print(f"speed-up {first} → {workers} workers: {speedup:.2f}× (ideal {ideal:.0f}×, "
-              f"efficiency {speedup / ideal:.0%}; target ≥ 1.7× for 1 → 2)")
+        print(f"speed-up {first} → {workers} workers: {speedups[workers]:.2f}× (median of rounds: "
+              f"{', '.join(f'{x:.2f}' for x in per_round)}; ideal {ideal:.0f}×, "
+              f"efficiency {speedups[workers] / ideal:.0%}; target ≥ 1.7× for 1 → 2)")
     print(f"this machine's own ceiling, {top} busy processes vs 1: {ceiling:.2f}× "
           f"(before the runs {ceiling_before:.2f}×, after {2 * ceiling - ceiling_before:.2f}×)")
     if first == 1 and top > 1:
-        print(f"speed-up 1 → {top} workers / ceiling: {wall1 / runs[top][0] / ceiling:.0%}")
-    wall, summary = runs[top]
+        print(f"speed-up 1 → {top} workers / ceiling: {speedups[top] / ceiling:.0%}")
+    wall = float(np.median([w for w, _ in runs[top]]))
+    summary = runs[top][0][1]
     core_s = wall * top / len(summary.ran)
     print(f"projected Jacquard-size run ({JACQUARD_SCENES:,} scenes) at {top} workers' throughput: "
           f"{JACQUARD_SCENES * core_s / 3600:,.0f} core-hours "
