@@ -30,8 +30,7 @@ import numpy as np
 from PIL import Image
 
 from jacquard.camera import jacquard_camera
-from jacquard.formats.jacquard import scene_name
-from jacquard.generate import GenerateConfig, derive_seed, plane_texture
+from jacquard.generate import GenerateConfig, derive_seed, scene_record
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
@@ -51,13 +50,7 @@ def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedOb
         result = settle(obj, derive_seed(seed, obj.name, 0, "settle"), config.physics, config.settle)
         if not result.settled:
             continue
-        record = SceneRecord(
-            name=scene_name(0, obj.name), object=SceneRecord.object_entry(obj, config.objects),
-            pose=result.pose, camera=jacquard_camera(), physics=config.physics,
-            gripper=config.gripper, trial=config.trial, settle=config.settle,
-            plane_texture=plane_texture(np.random.default_rng(derive_seed(seed, obj.name, 0, "texture"))),
-            seeds={"global": seed})
-        out.append((record, obj))
+        out.append((scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed}), obj))
     return out
 
 

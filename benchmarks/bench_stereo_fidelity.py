@@ -32,7 +32,7 @@ import numpy as np
 
 from jacquard.camera import jacquard_camera
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, scene_name
-from jacquard.generate import GenerateConfig, derive_seed, plane_texture
+from jacquard.generate import GenerateConfig, derive_seed, scene_record
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
@@ -80,12 +80,8 @@ def built_scenes(spec: str, per_object: int, resolution: int, seed: int) -> Iter
             if not result.settled:
                 print(f"  skipped {scene_name(k, obj.name)}: did not settle ({result.reason})")
                 continue
-            record = SceneRecord(
-                name=scene_name(k, obj.name), object=SceneRecord.object_entry(obj, config.objects),
-                pose=result.pose, camera=camera, physics=config.physics, gripper=config.gripper,
-                trial=config.trial, settle=config.settle,
-                plane_texture=plane_texture(np.random.default_rng(derive_seed(seed, obj.name, k, "texture"))),
-                seeds={"global": seed, "settle": settle_seed})
+            seeds = {"global": seed, "settle": settle_seed}
+            record = scene_record(obj, k, result.pose, camera, config, seeds)
             yield _with_truth(record, obj, raycaster)
 
 

@@ -66,9 +66,11 @@ def test_output_loads_in_a_peer_style_loader(rendered):
 def test_rerender_in_place_and_at_another_resolution(rendered, tmp_path):
     scene = next(iter(JacquardDataset(rendered)))
     before = scene.path("rgb").read_bytes()
+    untouched = {p: p.stat().st_mtime_ns for p in (scene.path("perfect_depth"), scene.path("grasps"))}
     r = run_cli("render", str(scene.path("scene")), "--config", str(_toml(rendered.parent)))
     assert r.returncode == 0, r.stderr
     assert scene.path("rgb").read_bytes() == before  # deterministic render
+    assert {p: p.stat().st_mtime_ns for p in untouched} == untouched  # only rendered files rewritten
     r = run_cli("render", str(scene.path("scene")), "--resolution", "32", "--out", str(tmp_path / "small"))
     assert r.returncode == 0, r.stderr
     small = next(iter(JacquardDataset(tmp_path / "small")))

@@ -18,13 +18,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
-from jacquard.camera import jacquard_camera
+from jacquard.camera import Camera, jacquard_camera
 from jacquard.errors import DataError, JacquardError
 from jacquard.formats.jacquard import scene_name, write_scene
 from jacquard.objects.source import ObjectConfig
@@ -34,7 +34,7 @@ from jacquard.render.blender import RenderConfig
 from jacquard.render.rig import StereoConfig
 from jacquard.scene import SceneRecord
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
-from jacquard.sim.settle import settle
+from jacquard.sim.settle import ObjectPose, settle
 
 
 class RenderSettings(BaseModel):
@@ -154,6 +154,19 @@ def plane_texture(rng: np.random.Generator) -> dict:
     return {"rotation_deg": float(rng.uniform(0, 360)), "offset_m": rng.uniform(-0.5, 0.5, 2).tolist()}
 
 
+def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
+                 seeds: dict[str, int], **fields: Any) -> SceneRecord:
+    """The record of scene ``k`` of ``obj`` settled at ``pose``, with its seeded table texture.
+
+    ``fields`` adds what only some callers have (annotation settings, grasps, stats).
+    """
+    texture_rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))
+    return SceneRecord(name=scene_name(k, obj.name), object=SceneRecord.object_entry(obj, config.objects),
+                       pose=pose, camera=camera, physics=config.physics, gripper=config.gripper,
+                       trial=config.trial, settle=config.settle, plane_texture=plane_texture(texture_rng),
+                       seeds=seeds, **fields)
+
+
 def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
     """Settle, ray-cast, annotate and write one scene (only when it has grasps)."""
     timing: dict[str, float] = {}
@@ -180,21 +193,10 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
         outcome.error = "no successful grasp"
         return outcome
 
-    record = SceneRecord(
-        name=scene_name(k, obj.name),
-        object=SceneRecord.object_entry(obj, config.objects),
-        pose=result.pose,
-        camera=camera,
-        physics=config.physics,
-        gripper=config.gripper,
-        trial=config.trial,
-        settle=config.settle,
-        annotation=config.annotation.model_dump(mode="json"),
-        plane_texture=plane_texture(np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))),
-        seeds={"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
-        grasps=ann.pose_records(),
-        stats=ann.stats,
-    )
+    record = scene_record(obj, k, result.pose, camera, config,
+                          {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
+                          annotation=config.annotation.model_dump(mode="json"),
+                          grasps=ann.pose_records(), stats=ann.stats)
     images: dict[str, np.ndarray] = {}
     if config.render.enabled:
         images = render_images(record, obj, raycaster, mask, config.render, timing)

@@ -102,8 +102,9 @@ def annotate_scene(
         chunk = located[start : start + config.chunk]
         before = len(kept)
         for b in range(0, len(chunk), config.batch):
-            batch = [(g, p) for g, p in chunk[b : b + config.batch] if not kept_grasps.covers(g)]
-            skipped += min(config.batch, len(chunk) - b) - len(batch)
+            part = chunk[b : b + config.batch]
+            batch = [(g, p) for g, p in part if not kept_grasps.covers(g)]
+            skipped += len(part) - len(batch)
             out = run_trials(scene, [p for _, p in batch], physics=physics, gripper=gripper,
                              trial=trial, jaw=first, nthread=config.threads) if batch else []
             results += out

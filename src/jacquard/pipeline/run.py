@@ -31,13 +31,10 @@ def scene_on_disk(out: Path, job: SceneJob) -> Path | None:
     return scene if grasps.is_file() and scene.is_file() else None
 
 
-def remove_leftovers(out: Path, job: SceneJob) -> int:
+def remove_leftovers(out: Path, job: SceneJob) -> None:
     """Delete the hidden temporary files a killed run left for a scene about to be redone."""
-    removed = 0
     for leftover in (out / job.ref.name).glob(f".{job.name}_*.tmp"):
         leftover.unlink(missing_ok=True)
-        removed += 1
-    return removed
 
 
 def recovered_outcome(job: SceneJob, scene_json: Path) -> SceneOutcome:

@@ -1,8 +1,9 @@
 """Re-render existing scenes from their ``scene.json`` (``jacquard render``).
 
-At the scene's own resolution the RGB image and stereo depth are rewritten in place (or into another
-root). At another resolution a complete scene is written into another root: perfect depth and mask ray
-cast again, grasp rectangles rescaled, the scene record's camera changed accordingly; the 3D grasps
+At the scene's own resolution only the RGB image and stereo depth are rewritten in place (or the
+whole scene is written into another root). At another resolution a complete scene is written into
+another root: perfect depth and mask ray cast again, grasp rectangles rescaled, the scene record's
+camera changed accordingly; the 3D grasps
 and every simulation setting stay as they were. SGT runs on such a scene, but its labels were found
 at the original resolution: a rescaled rectangle lands on a slightly different depth pixel, so a
 marginal grasp may not succeed again bit for bit.
@@ -53,6 +54,8 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
         factor = resolution / width
         grasps = [Grasp(*np.round(rescale_grasp(g, factor).as_tuple(), 5)) for g in scene.grasps]
     images = render_images(record, obj, raycaster, mask, settings, {})
+    if same_size and root.resolve() == scene.folder.parent.resolve():  # in place: the rest is unchanged
+        return write_scene(root, scene.obj_id, scene.k, **images).prefix
     written = write_scene(root, scene.obj_id, scene.k, perfect_depth=depth, mask=mask, grasps=grasps,
                           scene_info=json.loads(json.dumps(record.to_dict())), **images)
     return written.prefix
