@@ -1,23 +1,33 @@
 """Benchmark: seconds per generated scene by stage, the 1 → N worker speed-up, and a Jacquard-size cost.
 
-Run: ``python benchmarks/bench_generate.py [--objects builtin:6] [--scenes-per-object 2]
-[--resolution 1024] [--workers 1 2] [--rounds 1] [--keep DIR]``
+Run: ``python benchmarks/bench_generate.py [--objects builtin:3] [--scenes-per-object 4]
+[--resolution 1024] [--workers 1 2] [--rounds 2] [--keep DIR]``
 
-The same jobs (default settings: 1024², 2000 candidates, rendering on) are generated once per worker
-count, each into its own folder, in this one process's run, so the ratios compare like with like on a
-shared machine. Every run pays its own start-up (spawning workers, starting Blender), as a user's run
-does. Objects are prepared once before timing so the decomposition cache is warm for every run.
-Afterwards the folders are compared file for file (the manifest and card record timings and are left
-out): the worker count must not change a byte of the dataset.
+The same jobs (default settings: 1024², 2000 candidates, rendering on) are generated once per run, each
+into its own folder and in its own fresh process, so every run pays its own start-up (spawning
+workers, starting Blender), as a user's run does. Objects are prepared once before timing so the
+decomposition cache is warm for every run. Afterwards the folders are compared file for file (the
+manifest and card record timings and are left out): no run may change a byte of the dataset.
+
+The runs: W workers on W CPUs for each W of ``--workers`` (the process restricted to those CPUs, as
+``taskset`` or a SLURM task would), which is the speed-up of the target (T on one core / T on W
+cores); and one worker on every CPU, the user's ``--workers 1`` here, whose Cycles, OpenCV and
+Blender pools then use all the cores while its physics uses one, so it is faster than one worker on
+one core and the speed-up over it is smaller.
 
 The ceiling: this machine's cores are virtual and may not run N busy processes N times as fast as
 one (on the 2-core machine here the host took ~25% of the CPU time back when both were busy). So
 the same run measures what N processes labelling a scene alone (no pipeline: no Blender, no files)
-gain over one, before and after the generations, and prints the speed-up beside it; and
-each scene's CPU seconds in its worker, which stay the same when the code scales and the cores don't.
+gain over one, before and after the generations, and prints the speed-up beside it; and each
+scene's CPU seconds in its worker, which stay the same when the code scales and the cores don't.
 
-``--rounds R`` repeats the runs in alternating order (1 2, 2 1, ...) and reports medians, since the
-machine's speed drifts over minutes.
+Two speed-ups are printed: whole runs (start-up and the tail, when the last scenes run on fewer
+workers than there are, included: they weigh more the shorter the run) and the steady state (scenes
+per second from the first scene's end until the queue runs dry), which is what a Jacquard-size run
+sees.
+
+``--rounds R`` repeats the runs in alternating order and reports medians, since the machine's speed
+drifts over minutes.
 
 Projected cost of a Jacquard-size run: 54,000 scenes × (median wall seconds × workers / scenes) of the
 largest worker count, in core-hours (on this machine's cores; a scene that fails costs its time too).
@@ -32,6 +42,8 @@ import multiprocessing
 import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +51,11 @@ import numpy as np
 from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.annotate.sampler import SamplerConfig
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, GenerateSummary, derive_seed
-from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.cpus import process_cpu_count, process_cpus
+from jacquard.generate import GenerateConfig, GenerateSummary, prepare_scene_object, settle_scene
+from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.run import generate_dataset
 from jacquard.raycast import MeshRaycaster
-from jacquard.sim.settle import settle
 
 JACQUARD_SCENES = 54_000
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
@@ -58,9 +70,8 @@ def tree_digest(root: Path) -> dict[str, str]:
 @functools.cache
 def _workload_scene(spec: str, index: int) -> tuple:
     config = GenerateConfig()
-    ref = resolve_objects(spec, seed=0)[index]
-    obj = prepare_object(ref, derive_seed(0, ref.name, "object"), config.objects)
-    pose = settle(obj, derive_seed(0, ref.name, 0, "settle"), config.physics, config.settle).require().pose
+    obj = prepare_scene_object(resolve_objects(spec, seed=config.seed)[index], config)
+    pose = settle_scene(obj, 0, config)[1].require().pose
     camera = jacquard_camera()
     caster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
     depth, mask = caster.render(camera, (pose.position, pose.quaternion))
@@ -101,15 +112,57 @@ def stage_means(summary: GenerateSummary) -> dict[str, float]:
     return {k: float(np.mean([s.seconds.get(k, 0.0) for s in ran])) for k in stages}
 
 
+@dataclass(frozen=True)
+class Run:
+    workers: int
+    cpus: int
+
+    @property
+    def label(self) -> str:
+        w = f"{self.workers} worker{'s' if self.workers > 1 else ''}"
+        return f"{w} on {self.cpus} CPU{'s' if self.cpus > 1 else ''}"
+
+
+@dataclass
+class Timing:
+    wall: float  # the whole run, start-up included
+    finished: list[float]  # seconds from the start at which each scene finished, in order
+    summary: GenerateSummary
+
+    def steady_rate(self, workers: int) -> float:
+        """Scenes per second while every worker is busy: from the first scene's end to the moment
+        the queue runs dry (when the last ``workers - 1`` scenes are still running), so start-up
+        and the tail of a short run drop out."""
+        t = self.finished
+        last = len(t) - workers
+        return last / (t[last] - t[0]) if last > 0 else float("nan")
+
+
+def generate_on(cpus: int, spec: str, out: Path, config_json: str, workers: int) -> Timing:
+    """In a fresh process restricted to ``cpus`` CPUs: a generation and when its scenes finished."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, sorted(process_cpus())[:cpus])
+    finished: list[float] = []
+    t0 = time.perf_counter()
+    summary = generate_dataset(spec, out, GenerateConfig.model_validate_json(config_json),
+                               progress=lambda _: finished.append(time.perf_counter() - t0), workers=workers)
+    return Timing(time.perf_counter() - t0, finished, summary)
+
+
+def timed_run(run: Run, spec: str, out: Path, config: GenerateConfig) -> Timing:
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(generate_on, run.cpus, spec, out, config.model_dump_json(), run.workers).result()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--objects", default="builtin:6")
-    ap.add_argument("--scenes-per-object", type=int, default=2)
+    ap.add_argument("--objects", default="builtin:3")
+    ap.add_argument("--scenes-per-object", type=int, default=4)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--candidates", type=int, default=None, help="default: the sampler's (2000)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--rounds", type=int, default=1, help="repeat the runs, alternating their order")
-    ap.add_argument("--keep", type=Path, help="generate here (a sub-folder per round and worker count)")
+    ap.add_argument("--rounds", type=int, default=2, help="repeat the runs, alternating their order")
+    ap.add_argument("--keep", type=Path, help="generate here (a sub-folder per round and run)")
     args = ap.parse_args()
 
     overrides: dict = {"scenes_per_object": args.scenes_per_object, "resolution": args.resolution}
@@ -117,56 +170,81 @@ def main() -> None:
         overrides["annotation"] = {"sampler": {"candidates": args.candidates}}
     config = GenerateConfig.load(None, overrides)
     for ref in resolve_objects(args.objects, seed=config.seed):  # warm the decomposition cache
-        prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
+        prepare_scene_object(ref, config)
 
+    ncpu = process_cpu_count()
     top = max(args.workers)
+    if top > ncpu:
+        ap.error(f"{top} workers need {top} CPUs; this process may use {ncpu}")
+    scaling = [Run(w, w) for w in sorted(args.workers)]
+    runs = scaling + ([Run(1, ncpu)] if ncpu > 1 and Run(1, ncpu) not in scaling else [])
     ceiling_before = machine_ceiling(top)
     base = args.keep or Path(tempfile.mkdtemp(prefix="jacquard-bench-generate-"))
     print(f"{args.objects} × {args.scenes_per_object} scenes at {args.resolution}², "
-          f"{config.annotation.sampler.candidates} candidates, {os.cpu_count()} cores, "
+          f"{config.annotation.sampler.candidates} candidates, {ncpu} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}; output in {base}")
-    runs: dict[int, list[tuple[float, GenerateSummary]]] = {w: [] for w in args.workers}
-    for r in range(args.rounds):  # A B, then B A, ...: slow drifts of the machine cancel out
-        for workers in args.workers if r % 2 == 0 else args.workers[::-1]:
-            out = base / f"round-{r}" / f"workers-{workers}"
-            t0 = time.perf_counter()
-            summary = generate_dataset(args.objects, out, config, workers=workers)
-            wall = time.perf_counter() - t0
-            runs[workers].append((wall, summary))
+    timings: dict[Run, list[Timing]] = {run: [] for run in runs}
+    for r in range(args.rounds):  # A B C, then C B A, ...: slow drifts of the machine cancel out
+        for run in runs if r % 2 == 0 else runs[::-1]:
+            out = base / f"round-{r}" / f"workers-{run.workers}-cpus-{run.cpus}"
+            timing = timed_run(run, args.objects, out, config)
+            timings[run].append(timing)
+            wall, summary = timing.wall, timing.summary
             n = len(summary.ran)
             cpu = np.mean([s.cpu_seconds for s in summary.ran])
-            print(f"round {r}, workers {workers}: {n} scenes ({summary.ok} ok, {len(summary.failed)} "
+            print(f"round {r}, {run.label}: {n} scenes ({summary.ok} ok, {len(summary.failed)} "
                   f"without grasps or failed) in {wall:.1f} s → {wall / n:.1f} s/scene wall, CPU "
-                  f"{cpu:.1f} s/scene (worker processes); load average {os.getloadavg()[0]:.2f}")
+                  f"{cpu:.1f} s/scene (worker processes); load average {os.getloadavg()[0]:.2f}",
+                  flush=True)
 
     ceiling = (ceiling_before + machine_ceiling(top)) / 2
-    first = args.workers[0]
-    wall1, summary1 = runs[first][0]
-    print(f"\nseconds per scene by stage ({first} worker{'s' if first > 1 else ''}, round 0, "
-          f"mean over {len(summary1.ran)} scenes):")
-    means = stage_means(summary1)
-    for stage, seconds in means.items():
-        print(f"  {stage:12s} {seconds:7.2f}")
-    print(f"  {'sum':12s} {sum(means.values()):7.2f}   (wall per scene {wall1 / len(summary1.ran):.2f})")
+    print("\nseconds per scene by stage (round 0, mean over the scenes):")
+    shown = [Run(1, 1), Run(1, ncpu)] if ncpu > 1 else [Run(1, 1)]
+    shown = [run for run in dict.fromkeys(shown) if run in timings]
+    means = {run: stage_means(timings[run][0].summary) for run in shown}
+    stages = sorted({k for m in means.values() for k in m})
+    print(f"  {'':12s}" + "".join(f"{run.label:>22s}" for run in shown))
+    for stage in stages:
+        print(f"  {stage:12s}" + "".join(f"{means[run].get(stage, 0.0):22.2f}" for run in shown))
+    print(f"  {'sum':12s}" + "".join(f"{sum(means[run].values()):22.2f}" for run in shown))
+    print(f"  {'wall/scene':12s}" + "".join(
+        f"{timings[run][0].wall / len(timings[run][0].summary.ran):22.2f}" for run in shown))
 
-    digests = [tree_digest(base / f"round-{r}" / f"workers-{w}") for r in range(args.rounds)
-               for w in args.workers]
+    digests = [tree_digest(base / f"round-{r}" / f"workers-{run.workers}-cpus-{run.cpus}")
+               for r in range(args.rounds) for run in runs]
     same = all(d == digests[0] for d in digests)
-    print(f"\nidentical datasets across worker counts and rounds: {same} ({len(digests[0])} files)")
-    speedups = {}
-    for workers in args.workers[1:]:
-        per_round = [a[0] / b[0] for a, b in zip(runs[first], runs[workers], strict=True)]
-        speedups[workers] = float(np.median(per_round))
-        ideal = workers / first
-        print(f"speed-up {first} → {workers} workers: {speedups[workers]:.2f}× (median of rounds: "
-              f"{', '.join(f'{x:.2f}' for x in per_round)}; ideal {ideal:.0f}×, "
-              f"efficiency {speedups[workers] / ideal:.0%}; target ≥ 1.7× for 1 → 2)")
+    print(f"\nidentical datasets across runs and rounds: {same} ({len(digests[0])} files)")
+
+    def speedup(slow: Run, fast: Run, steady: bool = False) -> tuple[float, list[float]]:
+        pairs = zip(timings[slow], timings[fast], strict=True)
+        if steady:
+            per_round = [b.steady_rate(fast.workers) / a.steady_rate(slow.workers) for a, b in pairs]
+        else:
+            per_round = [a.wall / b.wall for a, b in pairs]
+        return float(np.median(per_round)), per_round
+
+    one = scaling[0]
+    for run in scaling[1:]:
+        x, per_round = speedup(one, run)
+        ideal = run.cpus / one.cpus
+        print(f"speed-up {one.label} → {run.label}: {x:.2f}× (median of rounds: "
+              f"{', '.join(f'{v:.2f}' for v in per_round)}; ideal {ideal:.0f}×, efficiency "
+              f"{x / ideal:.0%}{'; target ≥ 1.7×' if run.workers == 2 else ''})")
+        x, per_round = speedup(one, run, steady=True)
+        print(f"  the same in steady state (every worker busy; start-up and tail left out): {x:.2f}× "
+              f"(median of rounds: {', '.join(f'{v:.2f}' for v in per_round)})")
+    if Run(1, ncpu) in timings and Run(1, ncpu) not in scaling:
+        for run in scaling[1:]:
+            x, per_round = speedup(Run(1, ncpu), run)
+            print(f"speed-up {Run(1, ncpu).label} → {run.label}: {x:.2f}× (median of rounds: "
+                  f"{', '.join(f'{v:.2f}' for v in per_round)})")
     print(f"this machine's own ceiling, {top} busy processes vs 1: {ceiling:.2f}× "
           f"(before the runs {ceiling_before:.2f}×, after {2 * ceiling - ceiling_before:.2f}×)")
-    if first == 1 and top > 1:
-        print(f"speed-up 1 → {top} workers / ceiling: {speedups[top] / ceiling:.0%}")
-    wall = float(np.median([w for w, _ in runs[top]]))
-    summary = runs[top][0][1]
+    if top > 1:
+        x, _ = speedup(one, scaling[-1])
+        print(f"speed-up {one.label} → {scaling[-1].label} / ceiling: {x / ceiling:.0%}")
+    wall = float(np.median([t.wall for t in timings[scaling[-1]]]))
+    summary = timings[scaling[-1]][0].summary
     core_s = wall * top / len(summary.ran)
     print(f"projected Jacquard-size run ({JACQUARD_SCENES:,} scenes) at {top} workers' throughput: "
           f"{JACQUARD_SCENES * core_s / 3600:,.0f} core-hours "

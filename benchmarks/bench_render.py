@@ -30,15 +30,14 @@ import numpy as np
 from PIL import Image
 
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, derive_seed, scene_record
-from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.generate import GenerateConfig, prepare_scene_object, scene_record, settle_scene
+from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer, RenderConfig
 from jacquard.render.rig import StereoConfig, dot_pattern
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
-from jacquard.sim.settle import settle
 
 
 def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedObject]]:
@@ -46,8 +45,8 @@ def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedOb
     config = GenerateConfig(seed=seed)
     out = []
     for ref in resolve_objects(spec, seed=seed):
-        obj = prepare_object(ref, derive_seed(seed, ref.name, "object"), config.objects)
-        result = settle(obj, derive_seed(seed, obj.name, 0, "settle"), config.physics, config.settle)
+        obj = prepare_scene_object(ref, config)
+        result = settle_scene(obj, 0, config)[1]
         if not result.settled:
             continue
         out.append((scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed}), obj))

@@ -18,10 +18,9 @@ import numpy as np
 from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.annotate.sampler import SamplerConfig
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, derive_seed
-from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.generate import GenerateConfig, prepare_scene_object, settle_scene
+from jacquard.objects.source import resolve_objects
 from jacquard.raycast import MeshRaycaster
-from jacquard.sim.settle import settle
 
 
 def main() -> None:
@@ -38,8 +37,8 @@ def main() -> None:
     print(f"{header[0]:32s} {header[1]:8s} " + " ".join(f"{h:>9s}" for h in header[2:]))
     t0 = time.perf_counter()
     for ref in resolve_objects(args.objects, seed=args.seed):
-        obj = prepare_object(ref, derive_seed(args.seed, ref.name, "object"), base.objects)
-        result = settle(obj, derive_seed(args.seed, obj.name, 0, "settle"), base.physics, base.settle)
+        obj = prepare_scene_object(ref, base)
+        result = settle_scene(obj, 0, base)[1]
         pose = result.pose
         depth, mask = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces).render(
             camera, (pose.position, pose.quaternion))

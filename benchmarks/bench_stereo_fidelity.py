@@ -32,14 +32,13 @@ import numpy as np
 
 from jacquard.camera import jacquard_camera
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, scene_name
-from jacquard.generate import GenerateConfig, derive_seed, scene_record
-from jacquard.objects.source import prepare_object, resolve_objects
+from jacquard.generate import GenerateConfig, derive_seed, prepare_scene_object, scene_record, settle_scene
+from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.rig import StereoConfig
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
-from jacquard.sim.settle import settle
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
 FIGURES = ("invalid_image_%", "invalid_object_%", "mae_image_mm", "mae_object_mm")
@@ -72,11 +71,10 @@ def built_scenes(spec: str, per_object: int, resolution: int, seed: int) -> Iter
     config = GenerateConfig(seed=seed, resolution=resolution)
     camera = jacquard_camera(resolution)
     for ref in resolve_objects(spec, seed=seed):
-        obj = prepare_object(ref, derive_seed(seed, ref.name, "object"), config.objects)
+        obj = prepare_scene_object(ref, config)
         raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
         for k in range(per_object):
-            settle_seed = derive_seed(seed, obj.name, k, "settle")
-            result = settle(obj, settle_seed, config.physics, config.settle)
+            settle_seed, result = settle_scene(obj, k, config)
             if not result.settled:
                 print(f"  skipped {scene_name(k, obj.name)}: did not settle ({result.reason})")
                 continue

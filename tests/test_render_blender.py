@@ -13,6 +13,7 @@ import math
 import multiprocessing
 import os
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -28,6 +29,7 @@ if importlib.util.find_spec("bpy") is None:  # not imported here: the renderer s
 from jacquard.annotate.annotate import AnnotationConfig
 from jacquard.annotate.sampler import SamplerConfig
 from jacquard.camera import Camera, Intrinsics
+from jacquard.cpus import process_cpu_count
 from jacquard.generate import GenerateConfig, generate
 from jacquard.objects.source import ObjectRef, prepare_object, resolve_objects
 from jacquard.objects.types import PreparedObject
@@ -196,14 +198,33 @@ def test_swapping_objects_matches_fresh_renderers_and_is_deterministic(scenes) -
     assert np.array_equal(fresh.depth, swapped.depth) and np.array_equal(fresh.mask, swapped.mask)
 
 
-def test_render_threads_do_not_change_the_pixels(scenes) -> None:
+def _render_on_one_thread(record: SceneRecord, obj: PreparedObject) -> tuple[bytes, float]:
+    """In a fresh process (as a worker given one core): an RGB render, then the CPU seconds the
+    process uses in half a second of sleep."""
+    rgb = BlenderRenderer(RenderConfig(threads=1)).render(record, obj, resolution=96, samples=2).rgb
+    cpu = time.process_time()
+    time.sleep(0.5)
+    return rgb.tobytes(), time.process_time() - cpu
+
+
+@pytest.fixture(scope="module")
+def one_thread_render(scenes) -> tuple[bytes, float]:
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_render_on_one_thread, scenes[0])
+
+
+def test_render_threads_do_not_change_the_pixels(scenes, one_thread_render) -> None:
     """Workers pick their Cycles thread count at run time, so it must not be part of the result."""
     record, obj = scenes[0]
-    images = []
-    for threads in (1, 2):
-        _live.append(BlenderRenderer(RenderConfig(threads=threads)))
-        images.append(_live[-1].render(record, obj, resolution=96, samples=2).rgb)
-    assert images[0].tobytes() == images[1].tobytes()
+    all_cores = shared_renderer().render(record, obj, resolution=96, samples=2).rgb
+    assert one_thread_render[0] == all_cores.tobytes()
+
+
+@pytest.mark.skipif(process_cpu_count() < 2, reason="on one CPU every render uses all of them")
+def test_a_one_thread_renderer_leaves_no_blender_thread_spinning(one_thread_render) -> None:
+    """Blender's task pool must be sized for the render threads: a bigger pool keeps a thread
+    spinning for good (a core per worker, measured), which starves the other workers."""
+    assert one_thread_render[1] < 0.2
 
 
 def test_the_table_texture_moves_as_the_scene_says(scenes) -> None:

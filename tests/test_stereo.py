@@ -8,6 +8,7 @@ range. The edge-band test uses the default rig at Jacquard's distance, where the
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import trimesh
@@ -204,6 +205,18 @@ def test_same_seed_same_output_other_seed_differs(near_camera):
     c = _stereo(near_camera, NEAR, rc, pose, box.vertices, seed=4)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_opencv_thread_count_does_not_change_the_depth(near_camera, box_result):
+    """Workers cap OpenCV at their share of the cores; the stereo depth must not depend on it."""
+    box, rc, pose = _box_scene((0.12, 0.08, 0.06))
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        one = _stereo(near_camera, NEAR, rc, pose, box.vertices)
+    finally:
+        cv2.setNumThreads(threads)
+    assert np.array_equal(one, box_result[0])
 
 
 def test_occluded_region_is_invalid_rather_than_wrong(near_camera):

@@ -27,14 +27,14 @@ from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.camera import Camera, jacquard_camera
 from jacquard.errors import DataError, JacquardError
 from jacquard.formats.jacquard import scene_name, write_scene
-from jacquard.objects.source import ObjectConfig
+from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import RenderConfig
 from jacquard.render.rig import StereoConfig
 from jacquard.scene import SceneRecord
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
-from jacquard.sim.settle import ObjectPose, settle
+from jacquard.sim.settle import ObjectPose, SettleResult, settle
 
 
 class RenderSettings(BaseModel):
@@ -154,6 +154,17 @@ def plane_texture(rng: np.random.Generator) -> dict:
     return {"rotation_deg": float(rng.uniform(0, 360)), "offset_m": rng.uniform(-0.5, 0.5, 2).tolist()}
 
 
+def prepare_scene_object(ref: ObjectRef, config: GenerateConfig) -> PreparedObject:
+    """An object as generation prepares it (its size and mass drawn from (seed, object))."""
+    return prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
+
+
+def settle_scene(obj: PreparedObject, k: int, config: GenerateConfig) -> tuple[int, SettleResult]:
+    """Scene ``k`` of an object dropped and settled as generation does: (its settle seed, the result)."""
+    seed = derive_seed(config.seed, obj.name, k, "settle")
+    return seed, settle(obj, seed, config.physics, config.settle)
+
+
 def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
                  seeds: dict[str, int], **fields: Any) -> SceneRecord:
     """The record of scene ``k`` of ``obj`` settled at ``pose``, with its seeded table texture.
@@ -171,8 +182,8 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     """Settle, ray-cast, annotate and write one scene (only when it has grasps)."""
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    settle_seed = derive_seed(config.seed, obj.name, k, "settle")
-    result = settle(obj, settle_seed, config.physics, config.settle).require()
+    settle_seed, settled = settle_scene(obj, k, config)
+    result = settled.require()
     timing["settle"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -7,11 +7,11 @@ finish (in any order); outputs depend only on the job, never on where or when it
 from __future__ import annotations
 
 import multiprocessing
-import os
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
+from jacquard.cpus import process_cpu_count
 from jacquard.generate import GenerateConfig, SceneOutcome
 from jacquard.pipeline.jobs import SceneJob
 from jacquard.pipeline.worker import Worker, cores_per_worker, init_process, run_in_process
@@ -21,7 +21,7 @@ EXECUTORS = ("local", "ray")
 
 def default_workers() -> int:
     """One worker per core: each runs one scene at a time, and its trials on one thread."""
-    return os.cpu_count() or 1
+    return process_cpu_count()
 
 
 def run_sequential(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig) -> Iterator[SceneOutcome]:

@@ -14,8 +14,14 @@ import time
 from collections import OrderedDict
 from pathlib import Path
 
-from jacquard.generate import GenerateConfig, SceneOutcome, derive_seed, describe_error, generate_scene
-from jacquard.objects.source import prepare_object
+from jacquard.cpus import process_cpu_count
+from jacquard.generate import (
+    GenerateConfig,
+    SceneOutcome,
+    describe_error,
+    generate_scene,
+    prepare_scene_object,
+)
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.jobs import SceneJob
 
@@ -23,8 +29,8 @@ OBJECT_CACHE_SIZE = 4
 
 
 def cores_per_worker(workers: int) -> int:
-    """This machine's cores shared out among ``workers`` processes (at least one each)."""
-    return max(1, (os.cpu_count() or 1) // max(1, workers))
+    """The cores this process may use, shared out among ``workers`` processes (at least one each)."""
+    return max(1, process_cpu_count() // max(1, workers))
 
 
 def with_render_threads(config: GenerateConfig, threads: int) -> GenerateConfig:
@@ -40,12 +46,25 @@ def with_render_threads(config: GenerateConfig, threads: int) -> GenerateConfig:
     return config.model_copy(update={"render": render})
 
 
+def limit_opencv_threads(cores: int) -> None:
+    """Keep OpenCV (SGM, remapping, edge maps) on this worker's share of the cores.
+
+    OpenCV starts a thread per core in every process; N workers would run N × cores of them. The
+    thread count does not change the stereo depth (tested in ``tests/test_stereo.py``).
+    """
+    import cv2
+
+    cv2.setNumThreads(cores)
+
+
 class Worker:
     """Runs scene jobs for one output folder and configuration, on ``cores`` cores (0: all)."""
 
     def __init__(self, out: str | Path, config: GenerateConfig, cores: int = 0) -> None:
         self.out = Path(out)
         self.config = with_render_threads(config, cores)
+        if cores > 0:
+            limit_opencv_threads(cores)
         self._objects: OrderedDict[str, PreparedObject | Exception] = OrderedDict()
 
     def prepare(self, job: SceneJob) -> PreparedObject:
@@ -53,8 +72,7 @@ class Worker:
         key = job.ref.source
         if key not in self._objects:
             try:
-                seed = derive_seed(self.config.seed, job.ref.name, "object")
-                self._objects[key] = prepare_object(job.ref, seed, self.config.objects)
+                self._objects[key] = prepare_scene_object(job.ref, self.config)
             except Exception as e:  # recorded per scene by run()
                 self._objects[key] = e
             while len(self._objects) > OBJECT_CACHE_SIZE:

@@ -38,6 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from jacquard.camera import Camera
+from jacquard.cpus import cpus_limited, process_cpu_count
 from jacquard.errors import JacquardError
 from jacquard.objects.source import ObjectRef
 from jacquard.objects.types import PreparedObject
@@ -183,17 +184,35 @@ def _drop_inherited_blender_paths() -> None:
     sys.path[:] = [p for p in sys.path if not blender_owned(p)]
 
 
-def import_bpy() -> Any:
-    """``bpy``, with its user folder in the project cache when this is its first import."""
-    if "bpy" not in sys.modules:
+_task_pool_cpus: int | None = None  # the CPUs Blender's task pool was sized for, when we imported it
+
+
+def import_bpy(threads: int = 0) -> Any:
+    """``bpy``, with its user folder in the project cache when this is its first import.
+
+    ``threads`` (0: all the process's CPUs) sizes Blender's task pool on a first import. Blender
+    sizes that pool once, from the CPUs the process may use at import; when Cycles then renders on
+    fewer threads than the pool has, one pool thread spins for the rest of the process (a whole
+    core, measured here), and N workers sharing a machine lose that core to each other. So a worker
+    given fewer cores imports Blender with the process briefly restricted to that many CPUs.
+    """
+    global _task_pool_cpus
+    first = "bpy" not in sys.modules
+    if first:
         _drop_inherited_blender_paths()
         os.environ.setdefault("BLENDER_USER_RESOURCES", str(blender_user_dir()))
     elif "BLENDER_USER_RESOURCES" not in os.environ:
         log.debug("bpy was imported before jacquard: Blender keeps its user files in ~/.config/blender")
     try:
-        import bpy
+        with cpus_limited(threads if first else 0):
+            import bpy
     except ImportError as exc:
         raise JacquardError("rendering needs Blender as a Python module: pip install 'bpy==5.0.*'") from exc
+    if first:
+        _task_pool_cpus = min(threads, process_cpu_count()) if threads > 0 else process_cpu_count()
+    elif threads and _task_pool_cpus and threads < _task_pool_cpus:
+        log.warning("Blender's task pool was sized for %d CPUs when it was imported; rendering on %d "
+                    "threads keeps one of its threads spinning on a core", _task_pool_cpus, threads)
     return bpy
 
 
@@ -255,7 +274,7 @@ class BlenderRenderer:
     def __init__(self, config: RenderConfig | None = None) -> None:
         global _ACTIVE
         self.config = config or RenderConfig()
-        self._bpy = import_bpy()
+        self._bpy = import_bpy(self.config.threads)
         if _ACTIVE is not None:
             _ACTIVE.close()
         self._tmp = Path(tempfile.mkdtemp(prefix="jacquard-blender-", dir=_fast_tmp()))
