@@ -2,6 +2,7 @@
 
 import json
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -64,6 +65,7 @@ def test_reference_has_scenes_manifest_and_card(reference):
     assert card["counts"]["scenes"] == len(ok) == len(JacquardDataset(reference))
     assert card["config"]["resolution"] == 64 and card["camera"]["width"] == 64
     assert card["versions"]["mujoco"].startswith("4.0")
+    assert card["machine"]["cpu"] != "unknown" and card["machine"]["machine"] == platform.machine()
     r = cli("stats", str(reference), "--json")
     stats = json.loads(r.stdout)
     assert stats["manifest"]["scenes_by_status"]["ok"] == len(ok)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import platform
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -33,6 +34,22 @@ def card_counts(root: Path) -> dict:
     }
 
 
+def machine_description() -> dict:
+    """The CPU and system that generated the data.
+
+    Outputs are bit-identical on one machine, whatever the worker count, order or shard; on another
+    CPU or other package builds, floating-point paths can differ and so can labels. This says which.
+    """
+    cpu = platform.processor()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text(errors="replace").splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    return {"cpu": cpu or "unknown", "machine": platform.machine(), "system": platform.platform()}
+
+
 def write_card(root: Path, spec: str, config: GenerateConfig) -> dict:
     from jacquard.scene import package_versions
 
@@ -44,6 +61,7 @@ def write_card(root: Path, spec: str, config: GenerateConfig) -> dict:
         "camera": jacquard_camera(config.resolution).to_dict(),
         "gripper": config.gripper.model_dump(mode="json"),
         "versions": package_versions(),
+        "machine": machine_description(),
         "counts": card_counts(root),
     }
     write_text_atomic(root / CARD, json.dumps(card, indent=2, sort_keys=True) + "\n")
