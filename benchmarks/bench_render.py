@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -74,7 +73,6 @@ def reference_seconds(res: int, samples: int) -> tuple[float, float]:
     scene.cycles.samples, scene.cycles.use_adaptive_sampling = samples, False
     scene.cycles.use_denoising, scene.cycles.max_bounces = False, 4
     scene.render.resolution_x = scene.render.resolution_y = res
-    scene.render.filepath = os.path.join(tempfile.gettempdir(), "jacquard-bench-reference.png")
     plane = bpy.data.meshes.new("plane")
     plane.from_pydata([(-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0)], [], [(0, 1, 2, 3)])
     camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
@@ -83,8 +81,8 @@ def reference_seconds(res: int, samples: int) -> tuple[float, float]:
                 bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))):
         scene.collection.objects.link(obj)
     scene.camera = camera
-    bpy.ops.render.render(write_still=True)  # warm-up
-    wall, cpu, _ = timed(bpy.ops.render.render, write_still=True)
+    bpy.ops.render.render()  # warm-up; nothing is written (nor "Saved:" printed)
+    wall, cpu, _ = timed(bpy.ops.render.render)
     return wall, cpu
 
 
