@@ -122,6 +122,13 @@ class Run:
         w = f"{self.workers} worker{'s' if self.workers > 1 else ''}"
         return f"{w} on {self.cpus} CPU{'s' if self.cpus > 1 else ''}"
 
+    def folder(self, base: Path, round_: int) -> Path:
+        return base / f"round-{round_}" / f"workers-{self.workers}-cpus-{self.cpus}"
+
+
+def listed(values: list[float]) -> str:
+    return ", ".join(f"{v:.2f}" for v in values)
+
 
 @dataclass
 class Timing:
@@ -132,10 +139,11 @@ class Timing:
     def steady_rate(self, workers: int) -> float:
         """Scenes per second while every worker is busy: from the first scene's end to the moment
         the queue runs dry (when the last ``workers - 1`` scenes are still running), so start-up
-        and the tail of a short run drop out."""
+        and the tail of a short run drop out. NaN with fewer than 4 scenes in that window: one
+        scene's length, not the rate, would decide it."""
         t = self.finished
         last = len(t) - workers
-        return last / (t[last] - t[0]) if last > 0 else float("nan")
+        return last / (t[last] - t[0]) if last >= 4 else float("nan")
 
 
 def generate_on(cpus: int, spec: str, out: Path, config_json: str, workers: int) -> Timing:
@@ -186,8 +194,7 @@ def main() -> None:
     timings: dict[Run, list[Timing]] = {run: [] for run in runs}
     for r in range(args.rounds):  # A B C, then C B A, ...: slow drifts of the machine cancel out
         for run in runs if r % 2 == 0 else runs[::-1]:
-            out = base / f"round-{r}" / f"workers-{run.workers}-cpus-{run.cpus}"
-            timing = timed_run(run, args.objects, out, config)
+            timing = timed_run(run, args.objects, run.folder(base, r), config)
             timings[run].append(timing)
             wall, summary = timing.wall, timing.summary
             n = len(summary.ran)
@@ -199,8 +206,7 @@ def main() -> None:
 
     ceiling = (ceiling_before + machine_ceiling(top)) / 2
     print("\nseconds per scene by stage (round 0, mean over the scenes):")
-    shown = [Run(1, 1), Run(1, ncpu)] if ncpu > 1 else [Run(1, 1)]
-    shown = [run for run in dict.fromkeys(shown) if run in timings]
+    shown = [run for run in dict.fromkeys((Run(1, 1), Run(1, ncpu))) if run in timings]
     means = {run: stage_means(timings[run][0].summary) for run in shown}
     stages = sorted({k for m in means.values() for k in m})
     print(f"  {'':12s}" + "".join(f"{run.label:>22s}" for run in shown))
@@ -210,8 +216,7 @@ def main() -> None:
     print(f"  {'wall/scene':12s}" + "".join(
         f"{timings[run][0].wall / len(timings[run][0].summary.ran):22.2f}" for run in shown))
 
-    digests = [tree_digest(base / f"round-{r}" / f"workers-{run.workers}-cpus-{run.cpus}")
-               for r in range(args.rounds) for run in runs]
+    digests = [tree_digest(run.folder(base, r)) for r in range(args.rounds) for run in runs]
     same = all(d == digests[0] for d in digests)
     print(f"\nidentical datasets across runs and rounds: {same} ({len(digests[0])} files)")
 
@@ -228,16 +233,16 @@ def main() -> None:
         x, per_round = speedup(one, run)
         ideal = run.cpus / one.cpus
         print(f"speed-up {one.label} → {run.label}: {x:.2f}× (median of rounds: "
-              f"{', '.join(f'{v:.2f}' for v in per_round)}; ideal {ideal:.0f}×, efficiency "
+              f"{listed(per_round)}; ideal {ideal:.0f}×, efficiency "
               f"{x / ideal:.0%}{'; target ≥ 1.7×' if run.workers == 2 else ''})")
         x, per_round = speedup(one, run, steady=True)
         print(f"  the same in steady state (every worker busy; start-up and tail left out): {x:.2f}× "
-              f"(median of rounds: {', '.join(f'{v:.2f}' for v in per_round)})")
+              f"(median of rounds: {listed(per_round)})")
     if Run(1, ncpu) in timings and Run(1, ncpu) not in scaling:
         for run in scaling[1:]:
             x, per_round = speedup(Run(1, ncpu), run)
             print(f"speed-up {Run(1, ncpu).label} → {run.label}: {x:.2f}× (median of rounds: "
-                  f"{', '.join(f'{v:.2f}' for v in per_round)})")
+                  f"{listed(per_round)})")
     print(f"this machine's own ceiling, {top} busy processes vs 1: {ceiling:.2f}× "
           f"(before the runs {ceiling_before:.2f}×, after {2 * ceiling - ceiling_before:.2f}×)")
     if top > 1:

@@ -209,7 +209,7 @@ def import_bpy(threads: int = 0) -> Any:
     except ImportError as exc:
         raise JacquardError("rendering needs Blender as a Python module: pip install 'bpy==5.0.*'") from exc
     if first:
-        _task_pool_cpus = min(threads, process_cpu_count()) if threads > 0 else process_cpu_count()
+        _task_pool_cpus = min(threads or process_cpu_count(), process_cpu_count())
     elif threads and _task_pool_cpus and threads < _task_pool_cpus:
         log.warning("Blender's task pool was sized for %d CPUs when it was imported; rendering on %d "
                     "threads keeps one of its threads spinning on a core", _task_pool_cpus, threads)
