@@ -1,4 +1,4 @@
-"""Convex decomposition: convex shortcut, CoACD in a subprocess, the on-disk cache, time limit."""
+"""Convex decomposition: exact shortcuts, CoACD in a subprocess, the on-disk cache, fallbacks."""
 
 from __future__ import annotations
 
@@ -10,12 +10,20 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from jacquard.objects import ObjectConfig, ObjectError, decompose_mesh, prepare_object, resolve_objects
+from jacquard.objects import ObjectConfig, decompose_mesh, prepare_object, resolve_objects
 from jacquard.objects import decompose as decompose_module
-from jacquard.objects.decompose import CoacdParams, clean_hulls, default_cache_dir, is_convex
+from jacquard.objects.decompose import (
+    CoacdParams,
+    DecompositionConfig,
+    clean_hulls,
+    default_cache_dir,
+    is_convex,
+)
 
 # Tiny CoACD settings: an L of two boxes decomposes in ~0.1 s plus ~0.3 s of interpreter start.
 FAST = CoacdParams(resolution=500, mcts_iterations=30, mcts_nodes=10, preprocess_resolution=20)
+COARSE = CoacdParams(threshold=0.2, resolution=300, mcts_iterations=10, mcts_nodes=5, mcts_max_depth=2)
+TINY_LIMIT = 0.01  # no CoACD child even starts in 10 ms
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +49,7 @@ class _Counter:
 
     def __call__(self, *args: object, **kwargs: object) -> object:
         self.calls += 1
+        self.args = (args, kwargs)
         return self.inner(*args, **kwargs)  # type: ignore[operator]
 
 
@@ -94,7 +103,9 @@ def test_cache_hit_is_identical_fast_and_skips_coacd(
     again = decompose_mesh(l_shape, FAST, cache_dir=cache, time_limit_s=60)
     elapsed = time.perf_counter() - start
     assert counter.calls == 0
-    assert again.method == "cache"
+    assert again.cached and not first.cached
+    assert again.method == first.method == "coacd"
+    assert again.record() == first.record()  # what scene.json stores does not say "cache"
     assert len(again.hulls) == len(first.hulls)
     assert all(np.array_equal(a, b) for a, b in zip(again.hulls, first.hulls, strict=True))
     assert elapsed < 0.5  # milliseconds in practice; loose for a loaded machine
@@ -105,9 +116,9 @@ def test_cache_key_includes_the_parameters(
     l_shape: trimesh.Trimesh, decomposed: tuple, counter: _Counter
 ) -> None:
     cache, _ = decomposed
-    other = CoacdParams(**{**FAST.__dict__, "threshold": 0.2})
+    other = FAST.model_copy(update={"threshold": 0.2})
     result = decompose_mesh(l_shape, other, cache_dir=cache, time_limit_s=60)
-    assert counter.calls == 1 and result.method == "coacd"
+    assert counter.calls == 1 and result.method == "coacd" and not result.cached
 
 
 def test_corrupt_cache_entry_is_recomputed(
@@ -116,24 +127,135 @@ def test_corrupt_cache_entry_is_recomputed(
     entry = tmp_path / f"{decompose_module.cache_key(l_shape, FAST)}.npz"
     entry.write_bytes(b"not an npz")
     result = decompose_mesh(l_shape, FAST, cache_dir=tmp_path, time_limit_s=60)
-    assert counter.calls == 1 and result.method == "coacd"
-    assert decompose_mesh(l_shape, FAST, cache_dir=tmp_path).method == "cache"
+    assert counter.calls == 1 and result.method == "coacd" and not result.cached
+    assert decompose_mesh(l_shape, FAST, cache_dir=tmp_path).cached
 
 
-def test_time_limit_stops_decomposition(l_shape: trimesh.Trimesh, tmp_path: Path) -> None:
+def test_time_limit_falls_back_to_the_coarse_decomposition(
+    l_shape: trimesh.Trimesh, tmp_path: Path, counter: _Counter
+) -> None:
+    config = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE, coarse_time_limit_s=60)
     start = time.perf_counter()
-    with pytest.raises(ObjectError, match=r"l\.obj: .*time limit of 0\.01 s"):
-        decompose_mesh(l_shape, cache_dir=tmp_path, time_limit_s=0.01, name="l.obj")
-    assert time.perf_counter() - start < 5
-    assert not any(tmp_path.iterdir())
+    first = decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
+    assert time.perf_counter() - start < 10
+    assert first.method == "coacd-coarse" and not first.cached
+    assert first.fallback_reason == "coacd ran past 0.01 s"
+    assert first.record() == {"method": "coacd-coarse", "hulls": len(first.hulls),
+                              "faces": len(l_shape.faces), "fallback_reason": "coacd ran past 0.01 s"}
+    assert len(first.hulls) >= 1
+    assert counter.calls == 2
+    assert len(list(tmp_path.glob("*.timeout"))) == 1  # the first stage's marker
+
+    again = decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
+    assert counter.calls == 2  # the marker sends a rerun straight to the cached coarse hulls
+    assert again.cached and again.record() == first.record()
+    assert all(np.array_equal(a, b) for a, b in zip(again.hulls, first.hulls, strict=True))
+
+    longer = decompose_mesh(l_shape, config.model_copy(update={"time_limit_s": 60}), cache_dir=tmp_path)
+    assert counter.calls == 3  # a larger limit tries the first stage again
+    assert longer.method == "coacd" and longer.fallback_reason is None
 
 
-def test_failing_child_raises_object_error(
-    l_shape: trimesh.Trimesh, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+def test_final_fallback_is_the_hull_of_each_body(l_shape: trimesh.Trimesh, tmp_path: Path) -> None:
+    """Both CoACD stages past their limits: one hull per connected body, never an error."""
+    box = trimesh.creation.box((0.2, 0.2, 0.2)).apply_translation((-1.0, 0.0, 0.0))
+    mesh = trimesh.util.concatenate([l_shape, box])
+    config = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE,
+                                 coarse_time_limit_s=TINY_LIMIT)
+    result = decompose_mesh(mesh, config, cache_dir=tmp_path, name="two.obj")
+    assert result.method == "hull-per-body"
+    assert result.fallback_reason == "coacd ran past 0.01 s; coacd-coarse ran past 0.01 s"
+    volumes = sorted(ConvexHull(h).volume for h in result.hulls)
+    assert volumes == pytest.approx(sorted([box.volume, l_shape.convex_hull.volume]))
+    assert decompose_mesh(mesh, config, cache_dir=tmp_path).record() == result.record()
+    none = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=None)
+    only = decompose_mesh(l_shape, none, cache_dir=tmp_path / "other")
+    assert only.method == "hull-per-body" and only.fallback_reason == "coacd ran past 0.01 s"
+
+
+def test_failing_child_falls_back(
+    l_shape: trimesh.Trimesh,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
 ) -> None:
     monkeypatch.setattr(decompose_module, "_CHILD", "import sys; sys.exit('boom')")
-    with pytest.raises(ObjectError, match=r"decomposition failed.*boom"):
-        decompose_mesh(l_shape, cache_dir=tmp_path, name="l.obj")
+    result = decompose_mesh(l_shape, cache_dir=tmp_path, name="l.obj")
+    assert result.method == "hull-per-body"
+    assert result.fallback_reason == "coacd failed (exit 1); coacd-coarse failed (exit 1)"
+    assert "boom" in caplog.text and "l.obj" in caplog.text
+    assert not list(tmp_path.glob("*.timeout"))  # a failure is not a clock: nothing is remembered
+
+
+def test_mesh_of_convex_bodies_needs_no_coacd(tmp_path: Path, counter: _Counter) -> None:
+    a = trimesh.creation.box((1.0, 0.2, 0.2))
+    b = trimesh.creation.icosphere(2, radius=0.3).apply_translation((0.0, 0.0, 0.6))
+    c = trimesh.creation.box((0.2, 0.2, 0.6)).apply_translation((0.45, 0.0, 0.3))  # overlaps a
+    result = decompose_mesh(trimesh.util.concatenate([a, b, c]), cache_dir=tmp_path)
+    assert result.method == "convex-bodies" and len(result.hulls) == 3
+    assert sorted(ConvexHull(h).volume for h in result.hulls) == pytest.approx(
+        sorted([a.volume, b.volume, c.volume]))
+    assert counter.calls == 0
+
+
+def test_bodies_are_decomposed_one_by_one(
+    l_shape: trimesh.Trimesh, tmp_path: Path, counter: _Counter
+) -> None:
+    """A convex body keeps its exact hull, a non-convex one goes to CoACD alone, a stray triangle goes."""
+    box = trimesh.creation.box((0.2, 0.2, 0.2)).apply_translation((-1.0, 0.0, 0.0))
+    stray = trimesh.Trimesh([[2, 0, 0], [2.01, 0, 0], [2, 0.01, 0]], [[0, 1, 2]])
+    mesh = trimesh.util.concatenate([l_shape, box, stray])
+    result = decompose_mesh(mesh, FAST, cache_dir=tmp_path)
+    assert result.method == "coacd" and counter.calls == 1
+    (meshes, _, _), _ = counter.args
+    assert len(meshes) == 1 and len(meshes[0][1]) == len(l_shape.faces)  # only the L reached CoACD
+    volumes = [ConvexHull(h).volume for h in result.hulls]
+    assert any(v == pytest.approx(box.volume) for v in volumes)
+    assert max(np.max(h[:, 0]) for h in result.hulls) < 1.0  # nothing of the stray triangle
+
+
+def test_large_mesh_is_simplified_for_coacd_only(
+    l_shape: trimesh.Trimesh, tmp_path: Path, counter: _Counter
+) -> None:
+    dense = l_shape.subdivide().subdivide()  # same shape, 16x the faces
+    path = tmp_path / "dense.obj"
+    dense.export(path)
+    (ref,) = resolve_objects(path)
+    faces = len(load_faces(path))
+    config = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(
+        coacd=FAST, simplify_above_faces=faces - 1, simplify_to_faces=200))
+    obj = prepare_object(ref, longest_side=0.2, config=config)
+    record = obj.extra["decomposition"]
+    assert record["method"] == "coacd" and record["faces"] == faces
+    assert 100 <= record["simplified_faces"] <= 200 < faces
+    assert len(obj.mesh_faces) == faces  # the visual / ray-cast mesh keeps every face
+    again = prepare_object(ref, longest_side=0.3, config=config)
+    assert again.extra["decomposition"] == record and counter.calls == 1
+    plain = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(coacd=FAST))
+    whole = prepare_object(ref, longest_side=0.2, config=plain)
+    assert "simplified_faces" not in whole.extra["decomposition"]
+
+
+def load_faces(path: Path) -> np.ndarray:
+    from jacquard.objects import load_mesh
+
+    return load_mesh(path).faces
+
+
+def test_object_prepares_with_a_fallback_recorded(l_shape: trimesh.Trimesh, tmp_path: Path) -> None:
+    """A decomposition past its limit still gives a usable object; cache hit and miss record the same."""
+    path = tmp_path / "l.obj"
+    l_shape.export(path)
+    (ref,) = resolve_objects(path)
+    config = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(
+        coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE, coarse_time_limit_s=60))
+    fresh = prepare_object(ref, longest_side=0.2, config=config)
+    hit = prepare_object(ref, longest_side=0.2, config=config)
+    assert fresh.extra["decomposition"]["method"] == "coacd-coarse"
+    assert fresh.extra["decomposition"]["fallback_reason"] == "coacd ran past 0.01 s"
+    assert hit.extra["decomposition"] == fresh.extra["decomposition"]
+    assert hit.hull_hash == fresh.hull_hash
+    assert fresh.mass > 0 and np.all(np.linalg.eigvalsh(fresh.inertia) > 0)
 
 
 def test_clean_hulls_drops_degenerate_pieces() -> None:
@@ -160,16 +282,12 @@ def test_prepared_mesh_file_reuses_hulls_across_sizes(
     path = tmp_path / "l.obj"
     l_shape.export(path)
     (ref,) = resolve_objects(path)
-    config = ObjectConfig(
-        cache_dir=tmp_path / "cache",
-        coacd_resolution=500,
-        coacd_mcts_iterations=30,
-        coacd_preprocess_resolution=20,
-    )
+    config = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(coacd=FAST))
     small = prepare_object(ref, longest_side=0.1, config=config)
     large = prepare_object(ref, longest_side=0.5, config=config)
     assert counter.calls == 1
-    assert (small.extra["hull_method"], large.extra["hull_method"]) == ("coacd", "cache")
+    assert small.extra["hull_method"] == large.extra["hull_method"] == "coacd"
+    assert small.extra["decomposition"] == large.extra["decomposition"]  # cache hit and miss alike
     assert small.extra["mass_method"] == "mesh"
     for a, b in zip(small.hulls, large.hulls, strict=True):
         assert np.allclose(a * 5, b)
@@ -195,12 +313,7 @@ def test_open_mesh_is_decomposed_and_massed_from_its_hulls(tmp_path: Path) -> No
     path = tmp_path / "tray.ply"
     open_tray.export(path)
     (ref,) = resolve_objects(path)
-    config = ObjectConfig(
-        cache_dir=tmp_path / "cache",
-        coacd_resolution=500,
-        coacd_mcts_iterations=30,
-        coacd_preprocess_resolution=20,
-    )
+    config = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(coacd=FAST))
     obj = prepare_object(ref, seed=np.random.default_rng(1), config=config)
     assert obj.extra["hull_method"] == "coacd"
     assert obj.extra["mass_method"] in {"hull", "hull-union-grid"}

@@ -28,9 +28,11 @@ from jacquard.objects import (
     read_catalogue,
     resolve_objects,
 )
+from jacquard.objects.decompose import CoacdParams, DecompositionConfig
 
 # Small CoACD settings: a tiny mesh decomposes in well under a second.
-FAST = {"coacd_resolution": 500, "coacd_mcts_iterations": 30, "coacd_preprocess_resolution": 20}
+FAST = {"decomposition": DecompositionConfig(
+    coacd=CoacdParams(resolution=500, mcts_iterations=30, mcts_nodes=10, preprocess_resolution=20))}
 
 
 def _tetra(scale: float = 1.0, first: str = "0 0 0") -> bytes:
@@ -313,11 +315,13 @@ def test_builtin_thin_parts_do_not_grow_with_the_size() -> None:
 
 
 def test_builtin_size_is_drawn_first_and_rebuilds_identically() -> None:
-    """prepare_object draws one uniform from the seed's stream (the size), then builds the shape at it:
-    the recorded size rebuilds the identical geometry, as a scene file does."""
+    """prepare_object draws one size from the seed's stream by the size law (log-uniform by default),
+    then builds the shape at it: the recorded size rebuilds the identical geometry, as a scene file does."""
     for ref in resolve_objects("builtin:9", seed=2):
         obj = prepare_object(ref, seed=11)
-        assert obj.extra["longest_side"] == np.random.default_rng(11).uniform(0.08, 0.90)
+        expected = np.exp(np.random.default_rng(11).uniform(np.log(0.08), np.log(0.90)))
+        assert obj.extra["longest_side"] == expected
+        assert obj.extra["size"]["law"] == "log-uniform" and obj.extra["size"]["redraws"] == 0
         assert obj.extents.max() == pytest.approx(obj.extra["longest_side"], rel=1e-6)
         assert obj.scale == 1.0 and obj.extra["hull_method"] == "builtin"
         again = prepare_object(ref, longest_side=obj.extra["longest_side"])

@@ -47,9 +47,12 @@ def test_candidates_are_aligned_wider_than_the_object_and_deterministic():
     edge = a[:360]
     assert np.mean([angle_difference(g.theta, 0) < 20 for g in edge]) > 0.95
     px_6cm = 0.06 * cam.intrinsics.fx / np.median(depth[mask])
-    assert min(g.opening for g in edge) > px_6cm
+    # Written as real Jacquard writes them: 1.5 × the 6 cm width, not the gripper's opening ...
+    assert np.median([g.opening for g in edge]) == pytest.approx(1.5 * px_6cm, rel=0.05)
+    assert np.mean([g.opening > px_6cm for g in edge]) > 0.95
+    # ... and never capped at the 10 cm gripper: uniform candidates along the 16 cm side are wider.
     px_10cm = 0.10 * cam.intrinsics.fx / depth.min()
-    assert max(g.opening for g in a) <= px_10cm + 1e-6
+    assert max(g.opening for g in a) > px_10cm
     jaw = 0.02 * cam.intrinsics.fx / np.median(depth[mask])
     assert np.median([g.jaw for g in a]) == pytest.approx(jaw, rel=0.02)
     # Values are stored as Jacquard files store them: 5 decimals.

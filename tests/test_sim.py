@@ -10,8 +10,10 @@ import sys
 import mujoco
 import numpy as np
 import pytest
+import trimesh
 
 from jacquard.grasp import GraspPose
+from jacquard.objects.types import PreparedObject
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import ModelError, build_model
@@ -136,6 +138,74 @@ def test_settle_stops_at_the_wall_clock_limit():
     assert not res.settled and res.reason == "wall_time_limit"
 
 
+def weeble(radius: float = 0.15, height: float = 0.09, density: float = 25.0) -> PreparedObject:
+    """A hollow roly-poly toy: a hemisphere of ``radius`` under a cylinder of ``height``, one convex hull.
+
+    Uniformly dense (30 cm wide, 335 g by default), its com lies 8 mm below the hemisphere's centre,
+    so it rocks slowly on its round bottom; the fine facets (48 rings of 64) give it many shallow
+    wells near upright.
+    """
+    t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    rings = [np.column_stack([radius * np.cos(p) * np.cos(t), radius * np.cos(p) * np.sin(t),
+                              np.full(64, -radius * np.sin(p))]) for p in np.linspace(0, np.pi / 2, 49)[:-1]]
+    top = np.column_stack([radius * np.cos(t), radius * np.sin(t), np.full(64, height)])
+    hull = trimesh.convex.convex_hull(np.vstack([*rings, [[0.0, 0.0, -radius]], top]))
+    hull.density = density
+    v = np.asarray(hull.vertices - hull.center_mass)
+    return PreparedObject(name="weeble", source="test:weeble", mesh_vertices=v, mesh_faces=hull.faces,
+                          hulls=[v], scale=1.0, mass=float(hull.mass), com=np.zeros(3),
+                          inertia=hull.moment_inertia, hull_hash=hashlib.sha256(v.tobytes()).hexdigest())
+
+
+WITHOUT_DAMPING = SettleConfig(damping_after=10.0, damping_after_failures=10**6)
+
+
+def test_rocking_toy_is_lost_without_damping_and_settles_with_it():
+    toy = weeble()
+    lost = settle(toy, 5, config=WITHOUT_DAMPING)  # still rocking after 10 s
+    assert not lost.settled and not lost.damped
+    with pytest.raises(SettleError, match="sim_time_limit"):
+        lost.require()
+    res = settle(toy, 5).require()
+    assert res.damped and res.damping_start == pytest.approx(3.0)
+    assert res.sim_time < 8.0
+    assert res.pose.rotation[2, 2] > 0.95  # rests on its round bottom, nearly upright
+    again = settle(toy, 5)
+    assert np.array_equal(again.pose.qpos, res.pose.qpos) and again.steps == res.steps
+    assert json.dumps(again.to_dict()) == json.dumps(res.to_dict())
+    # An equilibrium of the undamped trial physics: left alone for 2 s, it stays put.
+    model = build_model(toy, PhysicsConfig())
+    data = mujoco.MjData(model)
+    data.qpos[:7] = res.pose.qpos
+    for _ in range(1000):
+        mujoco.mj_step(model, data)
+    assert np.linalg.norm(data.qpos[:3] - res.pose.position) < 1e-3
+    assert 2 * np.arccos(min(1.0, abs(float(data.qpos[3:7] @ res.pose.quaternion)))) < 0.01
+
+
+def test_damping_is_only_used_when_needed():
+    """An object at rest before the trigger is simulated exactly as without the damping stage."""
+    obj = box(0.05, 0.04, 0.03)
+    for seed in (3, 7):
+        res, plain = settle(obj, seed), settle(obj, seed, config=WITHOUT_DAMPING)
+        assert res.settled and not res.damped and res.damping_start is None
+        assert np.array_equal(res.pose.qpos, plain.pose.qpos) and res.steps == plain.steps
+        assert res.to_dict()["damped"] is False
+
+
+def test_damping_can_start_at_once_or_after_failed_confirmations():
+    size = np.array([0.05, 0.04, 0.03])
+    res = settle(box(*size), 3, config=SettleConfig(damping_after=0.0)).require()
+    assert res.damping_start == 0.0
+    up = int(np.argmax(np.abs(res.pose.rotation[2])))
+    assert abs(res.pose.rotation[2, up]) > 0.999  # flat on a face
+    assert res.pose.position[2] == pytest.approx(size[up] / 2, abs=5e-4)
+    # The toy seems at rest at 4 s, held by rolling friction; the confirmation fails; damping starts.
+    res = settle(weeble(), 7, config=SettleConfig(damping_after=10.0, damping_after_failures=1)).require()
+    assert res.failed_confirmations == 1
+    assert 0.0 < res.damping_start < res.sim_time - SettleConfig().confirm_time
+
+
 # --- kinematic rejection ---------------------------------------------------------------------------
 def test_concave_object_is_checked_hull_by_hull():
     obj = l_shape()  # legs 12 cm along x and 8 cm along y, 4 cm wide, 3 cm thick
@@ -246,6 +316,7 @@ def test_same_inputs_give_identical_results_and_states(cube: SceneState):
 _PROCESS_SCRIPT = """
 import hashlib, numpy as np
 from jacquard.grasp import GraspPose
+from jacquard.objects.types import PreparedObject
 from jacquard.sim.settle import settle
 from jacquard.sim.testing import box
 from jacquard.sim.trial import GraspSimulator

@@ -69,6 +69,7 @@ def stats(
         for k, v in s[key].items():
             t.add_row(k, str(v))
         console.print(t)
+    print_size_and_yield(s)
     if s["manifest"]:
         m = s["manifest"]
         t = Table(title="generation (manifest.jsonl)")
@@ -79,6 +80,24 @@ def stats(
         console.print(t)
         for err in m["errors"]:
             console.print(f"  failed: {err}", highlight=False)
+
+
+def print_size_and_yield(s: dict) -> None:
+    """Object sizes and, for our datasets, the yield, each beside real Jacquard's."""
+    from jacquard.progress import print_yield
+
+    sizes, ref = s["object_size_cm"], s["reference"]
+    if sizes:
+        t = Table(title="object size (cm at the object's depth; median over each object's scenes)")
+        t.add_column("side")
+        t.add_column("this dataset: min, deciles, max", overflow="fold")
+        t.add_column("real Jacquard samples (sorted)", overflow="fold")
+        for side in ("long", "short"):
+            ours = " ".join(f"{v:.1f}" for v in sizes[f"{side}_side_deciles"].values())
+            t.add_row(side, ours, " ".join(f"{v:g}" for v in ref[f"object_{side}_side_cm"]))
+        console.print(t)
+    if s["yield"]:
+        print_yield(console, s["yield"])
 
 
 @app.command()
@@ -99,6 +118,14 @@ def generate(
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
     shard: str | None = typer.Option(None, "--shard", help="i/N: this run does a deterministic 1/N."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Redo scenes recorded as failed."),
+    size_law: str | None = typer.Option(
+        None, "--size-law", help="log-uniform (default, closest to real Jacquard), uniform (the paper's "
+        "words) or metric (the mesh's own size, clamped to the range)."),
+    unit: float | None = typer.Option(
+        None, "--unit", min=0.0, help="Metres per file unit of a folder's meshes (for --size-law metric)."),
+    gripper_fit: bool | None = typer.Option(
+        None, "--gripper-fit/--no-gripper-fit",
+        help="Redraw a size at which no part of the object fits the gripper (default on)."),
 ) -> None:
     """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files.
 
@@ -120,6 +147,7 @@ def generate(
     config = GenerateConfig.load(config_file, {
         "seed": seed, "scenes_per_object": scenes_per_object, "resolution": resolution,
         "annotation": {"sampler": {"candidates": candidates}},
+        "objects": {"size_law": size_law, "unit": unit, "gripper_fit": gripper_fit},
         "render": {"enabled": False if no_render else None},
     })
     with generation_progress(console) as (on_plan, on_scene):

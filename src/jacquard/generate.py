@@ -119,6 +119,7 @@ class SceneOutcome:
     stats: dict = field(default_factory=dict)
     skipped: bool = False  # finished by an earlier run (resume)
     cpu_seconds: float = 0.0  # CPU time of the worker process on this scene, all threads
+    size: dict = field(default_factory=dict)  # how the object's size was drawn (objects.normalize)
 
 
 @dataclass
@@ -178,6 +179,11 @@ def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, 
                        seeds=seeds, **fields)
 
 
+def object_size_record(obj: PreparedObject) -> dict:
+    """The object's drawn size and how thin it is somewhere, for the manifest and the yield figures."""
+    return {**obj.extra.get("size", {}), "graspable_width_m": obj.extra.get("graspable_width_m")}
+
+
 def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
     """Settle, ray-cast, annotate and write one scene (only when it has grasps)."""
     timing: dict[str, float] = {}
@@ -199,14 +205,14 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
                          config.annotation, config.physics, config.gripper, config.trial)
     timing["annotate"] = time.perf_counter() - t0
     outcome = SceneOutcome(obj.name, k, "ok" if ann.grasps else "no_grasps", len(ann.grasps),
-                           ann.stats["positions"], timing, stats=ann.stats)
+                           ann.stats["positions"], timing, stats=ann.stats, size=object_size_record(obj))
     if not ann.grasps:
         outcome.error = "no successful grasp"
         return outcome
 
     record = scene_record(obj, k, result.pose, camera, config,
                           {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
-                          annotation=config.annotation.model_dump(mode="json"),
+                          annotation=config.annotation.model_dump(mode="json"), settling=result.to_dict(),
                           grasps=ann.pose_records(), stats=ann.stats)
     images: dict[str, np.ndarray] = {}
     if config.render.enabled:

@@ -139,24 +139,39 @@ class Grasp:
         perpendicular to the approach. The jaw size is the rectangle height at the centre's
         pixel footprint (``jaw_px · z / f``), as in real Jacquard files, whose jaw heights are in
         exact 1:2:3:4:6 ratio for one position whatever the surface's tilt.
+
+        Any opening converts, including one wider than the gripper (real Jacquard writes ~1.5× the
+        object's width, often above 10 cm): the pose keeps it, and the simulation opens the jaws to
+        ``GripperGeometry.pregrasp_half_opening`` of it, at most the gripper's maximum. Where an end
+        of the rectangle lies beyond the grasp plane's horizon (its camera ray meets the plane
+        behind the camera or never: a long rectangle on a surface seen edge-on), the closing axis
+        and the metres per pixel come from the longest centred segment, halving the half-length
+        from the rectangle's, whose ends both meet the plane in front of the camera.
         """
         window = window if window is not None else max(1, round(camera.width / 512))
         z, normal = surface_at(camera, depth, self.x, self.y, window)
         centre = camera.unproject(self.center, z)
         approach = -normal
 
-        def on_grip_plane(uv: np.ndarray) -> np.ndarray:
+        def on_grip_plane(uv: np.ndarray) -> np.ndarray | None:
+            """Where the ray of ``uv`` meets the grasp plane; None if not in front of the camera."""
             ray = camera.rays(uv) @ camera.rotation.T  # world direction with camera-z 1
             origin = camera.position
-            denom = ray @ approach
-            if abs(denom) < 1e-9:
-                raise ValueError("grasp plane is parallel to a camera ray")
+            denom = ray @ approach  # > 0 for the centre's ray: the normal faces the camera
+            if denom < 1e-9:
+                return None
             t = ((centre - origin) @ approach) / denom
             return origin + t * ray
 
         d = self.closing_direction
         half_o = max(self.opening / 2.0, 0.5)
-        a, b = on_grip_plane(self.center - d * half_o), on_grip_plane(self.center + d * half_o)
+        while True:
+            a, b = on_grip_plane(self.center - d * half_o), on_grip_plane(self.center + d * half_o)
+            if a is not None and b is not None:
+                break
+            if half_o <= 0.5:
+                raise ValueError("grasp plane is parallel to a camera ray")
+            half_o = max(half_o / 2.0, 0.5)
         closing = (b - a) / np.linalg.norm(b - a)
         opening_m = float(np.linalg.norm(b - a)) * self.opening / (2 * half_o)
         jaw_m = self.jaw * z / camera.intrinsics.fx

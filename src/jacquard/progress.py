@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import asdict
 from pathlib import Path
 
 from rich.console import Console
@@ -19,6 +20,7 @@ from rich.progress import (
 from rich.table import Table
 
 from jacquard.generate import GenerateSummary, SceneOutcome
+from jacquard.yields import comparison_rows, yield_figures
 
 
 @contextmanager
@@ -49,6 +51,20 @@ def generation_progress(console: Console) -> Iterator[tuple[Callable[[int, int],
         yield on_plan, on_scene
 
 
+def print_yield(console: Console, figures: dict) -> None:
+    """Yield and label counts beside real Jacquard's; the objects that got no grasp at their size."""
+    t = Table(title="yield")
+    for name in ("figure", "this dataset", "real Jacquard"):
+        t.add_column(name, justify="right" if name != "figure" else "left")
+    for row in comparison_rows(figures):
+        t.add_row(*row)
+    console.print(t)
+    if figures["ungraspable_at_size"]:
+        names = figures["ungraspable_at_size"]
+        console.print(f"ungraspable at their size ({len(names)}): {', '.join(names[:20])}"
+                      + (" …" if len(names) > 20 else ""), highlight=False)
+
+
 def print_generation_summary(console: Console, summary: GenerateSummary, out: Path) -> None:
     """Counts, throughput, mean seconds per stage, and each failure with its reason."""
     scenes, ran = summary.scenes, summary.ran
@@ -63,6 +79,7 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
               f"{60 * len(ran) / wall:.1f}" if wall > 0 and ran else "-",
               f"{cpu / len(ran):.2f}" if ran else "-")
     console.print(t)
+    print_yield(console, yield_figures(asdict(s) for s in scenes))
     stages = sorted({k for s in ran for k in s.seconds})
     if stages:
         st = Table(title="seconds per scene by stage (mean over the scenes run)")

@@ -8,12 +8,14 @@ to ``object.hull_hash`` (so it simulates the very geometry the labels were made 
 Schema version 1, keys:
 
 ``schema``, ``version``, ``name`` (``<k>_<objid>``), ``object`` (``id``, ``ref``, ``source``,
-``hull_hash``, ``longest_side``, ``scale``, ``mass``, ``inertia``), ``pose`` (com position and
-quaternion w, x, y, z), ``camera`` (``Camera.to_dict``), ``physics``, ``gripper``, ``trial``,
-``settle``, ``annotation`` (configurations as dicts), ``plane_texture`` (rotation in degrees and
-offset in metres of the table texture, for the renderer), ``seeds``, ``versions`` (package
-versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it was tried with) and
-``stats`` (candidates, trials, rejections, successes).
+``hull_hash``, ``longest_side``, ``size`` (the size law, redraws, whether it fits the gripper),
+``graspable_width_m``, ``decomposition`` (method, fallback), ``scale``, ``mass``, ``inertia``),
+``pose`` (com position and quaternion w, x, y, z), ``camera`` (``Camera.to_dict``), ``physics``,
+``gripper``, ``trial``, ``settle``, ``annotation`` (configurations as dicts), ``plane_texture``
+(rotation in degrees and offset in metres of the table texture, for the renderer), ``settling``
+(how the drop came to rest: simulated time, steps, whether damping was needed and from when), ``seeds``,
+``versions`` (package versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it
+was tried with) and ``stats`` (candidates, trials, rejections, successes).
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class SceneRecord:
     settle: SettleConfig
     annotation: dict[str, Any] = field(default_factory=dict)
     plane_texture: dict[str, Any] = field(default_factory=dict)
+    settling: dict[str, Any] = field(default_factory=dict)
     seeds: dict[str, int] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=package_versions)
     grasps: list[dict[str, Any]] = field(default_factory=list)
@@ -76,6 +79,9 @@ class SceneRecord:
             "source": obj.source,
             "hull_hash": obj.hull_hash,
             "longest_side": obj.extra["longest_side"],
+            "size": obj.extra.get("size"),
+            "graspable_width_m": obj.extra.get("graspable_width_m"),
+            "decomposition": obj.extra.get("decomposition"),
             "scale": obj.scale,
             "mass": obj.mass,
             "inertia": np.asarray(obj.inertia).tolist(),
@@ -95,6 +101,7 @@ class SceneRecord:
             "settle": self.settle.to_dict(),
             "annotation": self.annotation,
             "plane_texture": self.plane_texture,
+            "settling": self.settling,
             "seeds": self.seeds,
             "versions": self.versions,
             "grasps": self.grasps,
@@ -120,6 +127,7 @@ class SceneRecord:
                 settle=SettleConfig.from_dict(d["settle"]),
                 annotation=d.get("annotation", {}),
                 plane_texture=d.get("plane_texture", {}),
+                settling=d.get("settling", {}),
                 seeds=d.get("seeds", {}),
                 versions=d.get("versions", {}),
                 grasps=d.get("grasps", []),

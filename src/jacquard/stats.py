@@ -11,6 +11,8 @@ import numpy as np
 
 from jacquard.camera import Camera, jacquard_camera
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene
+from jacquard.pipeline.manifest import read_manifest
+from jacquard.yields import REAL_JACQUARD, spread, yield_figures
 
 NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
 OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
@@ -40,6 +42,24 @@ def _depth_at(depth: np.ndarray, x: float, y: float) -> float:
     return float(depth[min(max(round(y), 0), h - 1), min(max(round(x), 0), w - 1)])
 
 
+def object_size_cm(mask: np.ndarray, depth: np.ndarray, camera: Camera) -> tuple[float, float] | None:
+    """The object's long and short side in cm at its own depth: the smallest rectangle around its mask.
+
+    Mask pixels are lifted to 3D with the depth and laid on the table plane (world x, y), so the
+    figure is the footprint seen from above in centimetres, whatever the object's distance or the
+    image's resolution. None for an empty mask.
+    """
+    import cv2
+
+    v, u = np.nonzero(mask)
+    if len(u) < 3:
+        return None
+    points = camera.unproject(np.stack([u, v], axis=1).astype(float), depth[v, u].astype(float))
+    xy = points[:, :2].astype(np.float32) * 100.0
+    (_, _), (a, b), _ = cv2.minAreaRect(xy)
+    return float(max(a, b)), float(min(a, b))
+
+
 def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     """Per-scene figures; depth-based ones only when the scene has the files."""
     grasps = scene.grasps if scene.has("grasps") else []
@@ -50,6 +70,10 @@ def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     if scene.has("perfect_depth"):
         depth = scene.perfect_depth
         out["perfect_depth_range"] = (float(depth.min()), float(depth.max()))
+        if camera is not None and scene.has("mask"):
+            size = object_size_cm(scene.mask, depth, camera)
+            if size is not None:
+                out["object_size_cm"] = size
         if camera is not None and grasps:
             f = camera.intrinsics.fx
             for g in groups:
@@ -89,6 +113,10 @@ def dataset_stats(root: str | Path) -> dict:
         min(NOMINAL_JAWS_CM, key=lambda n, v=v: abs(n - v)) for v in gather("jaws_cm")
     )
     positions = [s["positions"] for s in per_scene]
+    sizes: dict[str, list[tuple[float, float]]] = {}
+    for scene, st in zip(ds.scenes(), per_scene, strict=True):
+        if "object_size_cm" in st:
+            sizes.setdefault(scene.obj_id, []).append(st["object_size_cm"])
     invalid = [s["stereo_invalid_fraction"] for s in per_scene if "stereo_invalid_fraction" in s]
     return {
         "root": str(root),
@@ -105,15 +133,28 @@ def dataset_stats(root: str | Path) -> dict:
         "stereo_depth_range_m": span("stereo_depth_range"),
         "stereo_invalid_fraction_mean": float(np.mean(invalid)) if invalid else None,
         "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
+        "object_size_cm": object_sizes(sizes),
+        "yield": yield_figures(read_manifest(root).values()) if read_manifest(root) else None,
+        "reference": REAL_JACQUARD,
         "manifest": manifest_summary(root),
         "card": card_summary(root),
     }
 
 
+def object_sizes(sizes: dict[str, list[tuple[float, float]]]) -> dict | None:
+    """Each object's long and short side (cm, median over its scenes), sorted, with their deciles."""
+    if not sizes:
+        return None
+    long_side = sorted(float(np.median([s[0] for s in v])) for v in sizes.values())
+    short_side = sorted(float(np.median([s[1] for s in v])) for v in sizes.values())
+    return {"long_side": [round(v, 2) for v in long_side], "short_side": [round(v, 2) for v in short_side],
+            "long_side_deciles": spread(long_side), "short_side_deciles": spread(short_side),
+            "long_side_median": float(np.median(long_side)),
+            "short_side_median": float(np.median(short_side))}
+
+
 def manifest_summary(root: Path) -> dict | None:
     """Generation records, when the dataset is ours: scenes by status, mean seconds per stage."""
-    from jacquard.pipeline.manifest import read_manifest
-
     records = list(read_manifest(root).values())
     if not records:
         return None

@@ -5,9 +5,17 @@ pairs of *aligned edges*: an edge of the object's height field whose uphill dire
 the object, and, at most one gripper opening further along that direction, an edge whose uphill
 direction points back. Every edge pixel is paired this way (a vectorised march along its gradient),
 and the midpoints of the pairs form the probability map candidates are drawn from: a candidate takes
-a random pair, jitters its centre along the edges, its angle, and an opening wider than the pair
-distance (the jaws must start open around the object). A small fraction of candidates is drawn
-uniformly over the object mask, so that shapes without clean edge pairs are still explored.
+a random pair and jitters its centre along the edges and its angle. A small fraction of candidates is
+drawn uniformly over the object mask, so that shapes without clean edge pairs are still explored.
+
+The opening written for a candidate follows real Jacquard's (``opening_law="jacquard"``, see
+``jacquard.annotate.openings`` and docs/openings.md): its closing width (the run of mask pixels
+through the centre along the closing direction) times the ratio of ``SamplerConfig.opening``
+(default exactly 1.5, the real median), in 1.5-px steps, not capped at the gripper. The simulated
+gripper opens to at most its maximum whatever is written (``GripperGeometry.pregrasp_half_opening``,
+the same for annotation and SGT). Edge pairs wider than the gripper's opening less a clearance
+cannot be grasped and are dropped. ``opening_law="pair"``
+keeps the former rule (pair distance × uniform 1.15–1.8 + 4 mm, capped at 10 cm).
 
 Everything is in pixels of the given camera; lengths in metres are converted with the depth at the
 candidate's centre (``px = m · f / z``). Deterministic for a given ``numpy.random.Generator``.
@@ -21,6 +29,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from jacquard.annotate.openings import OpeningLaw, closing_widths
 from jacquard.camera import Camera
 from jacquard.grasp import Grasp
 
@@ -30,9 +39,20 @@ class SamplerConfig(BaseModel):
 
     candidates: int = Field(2000, ge=1, description="candidates drawn per scene")
     uniform_fraction: float = Field(0.1, ge=0, le=1, description="share drawn uniformly on the mask")
-    max_opening_m: float = Field(0.10, gt=0, description="gripper's largest opening")
-    opening_factor: tuple[float, float] = Field((1.15, 1.8), description="opening / pair distance range")
-    opening_extra_m: float = Field(0.004, ge=0, description="added to every opening (jaw clearance)")
+    max_opening_m: float = Field(
+        0.10, gt=0, description="gripper's largest opening: wider edge pairs cannot be grasped (the pair "
+        "law also caps openings at it)")
+    opening_law: Literal["jacquard", "pair"] = Field(
+        "jacquard", description="jacquard: opening = closing width (mask run) × the ratio of "
+        "`opening` (1.5), as real Jacquard writes it, not capped; pair: the former rule, pair distance × "
+        "uniform(opening_factor) + opening_extra_m, capped at max_opening_m")
+    opening: OpeningLaw = Field(
+        default_factory=OpeningLaw, description="the jacquard law: which width, the ratio, the quantum")
+    opening_factor: tuple[float, float] = Field(
+        (1.15, 1.8), description="pair law: opening / pair distance range")
+    opening_extra_m: float = Field(
+        0.004, ge=0, description="pair law: added to every opening; jacquard law: an edge pair is kept if "
+        "its distance plus this clearance fits in max_opening_m")
     angle_jitter_deg: float = Field(6.0, ge=0, description="s.d. of the angle noise")
     centre_jitter: float = Field(0.35, ge=0, description="centre jitter along the edges, × pair distance")
     min_edge_height_m: float = Field(0.003, gt=0, description="height step that makes an edge")
@@ -99,7 +119,10 @@ def edge_pairs(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: Samp
     dist = steps[first].astype(float)
     # Pairs wider than the gripper at their own depth cannot be grasped.
     limit = config.max_opening_m * camera.intrinsics.fx / np.where(z > 0, z, np.inf)
-    ok = found & (dist * config.opening_factor[0] <= limit)
+    if config.opening_law == "pair":
+        ok = found & (dist * config.opening_factor[0] <= limit)
+    else:  # the object plus a clearance must fit between the open jaws
+        ok = found & (dist + config.opening_extra_m * limit / config.max_opening_m <= limit)
     d = np.stack([nx, ny], axis=1)[ok]
     mid = np.stack([us, vs], axis=1)[ok] + d * dist[ok, None] / 2.0
     return EdgePairs(mid.astype(float), d.astype(float), dist[ok])
@@ -142,10 +165,18 @@ def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, confi
         shift = rng.uniform(-1, 1, n_edge) * config.centre_jitter * dist
         centre = pairs.midpoints[idx] + along * shift[:, None] + rng.normal(0, 0.5, (n_edge, 2))
         theta = np.degrees(np.arctan2(d[:, 1], d[:, 0])) + rng.normal(0, config.angle_jitter_deg, n_edge)
-        factor = rng.uniform(*config.opening_factor, n_edge)
-        out += _grasps(camera, depth, config, centre, theta, dist * factor)
+        if config.opening_law == "pair":
+            factor = rng.uniform(*config.opening_factor, n_edge)
+            out += _grasps(camera, depth, config, centre, theta, dist * factor)
+        else:
+            ratios = config.opening.draw_ratios(rng, n_edge)
+            width = _closing_width(camera, depth, mask, config, centre, theta)
+            # A centre jittered off the object: its pair distance is its width.
+            width = np.where(np.isfinite(width), width, dist)
+            out += _grasps(camera, depth, config, centre, theta,
+                           config.opening.written(width, ratios, camera.width))
     if n_uniform:
-        out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True)
+        out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True, width_mask=mask)
     return out
 
 
@@ -153,19 +184,48 @@ def draw_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, config:
                     rng: np.random.Generator) -> list[Grasp]:
     """Candidates by the configured strategy."""
     if config.strategy == "uniform":
-        return sample_uniform(camera, depth, config, rng)
+        return sample_uniform(camera, depth, config, rng, width_mask=mask)
     return sample_candidates(camera, depth, mask, config, rng)
 
 
 def sample_uniform(camera: Camera, depth: np.ndarray, config: SamplerConfig, rng: np.random.Generator,
-                   n: int | None = None, mask: np.ndarray | None = None) -> list[Grasp]:
-    """Baseline: centres uniform over the image (or the mask), random angle and opening."""
+                   n: int | None = None, mask: np.ndarray | None = None,
+                   width_mask: np.ndarray | None = None) -> list[Grasp]:
+    """Baseline: centres uniform over the image (or the ``mask``), random angle.
+
+    The opening follows the configured law where the centre lies on the object of ``width_mask``
+    (default ``mask``); elsewhere, and without a mask, it is uniform from 1 cm to the gripper's
+    maximum at the centre's depth.
+    """
     n = config.candidates if n is None else n
-    return _uniform(camera, depth, mask, config, rng, n, on_mask=mask is not None)
+    return _uniform(camera, depth, mask, config, rng, n, on_mask=mask is not None,
+                    width_mask=mask if width_mask is None else width_mask)
+
+
+def _closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
+                   centre: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Closing widths (px) of candidates as :func:`_grasps` will write them (NaN off the object).
+
+    A centre in a gap counts when the object resumes on both sides within half the gripper's
+    opening: the jaws can straddle it.
+    """
+    centre = np.clip(centre, 0, [camera.width - 1, camera.height - 1])
+    reach = config.max_opening_m / 2.0 * _px_per_m(camera, depth, centre)
+    law = config.opening
+    height = floor = None
+    if law.width == "contact":
+        height = height_field(camera, depth)
+        u = np.rint(centre[:, 0]).astype(int)
+        v = np.rint(centre[:, 1]).astype(int)
+        floor = height[v, u] - law.contact_depth_m
+    return closing_widths(mask, centre, (theta + 90.0) % 180.0 - 90.0,
+                          gap_reach=np.nan_to_num(reach, nan=0.0), height=height,
+                          min_height=floor).width_px
 
 
 def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config: SamplerConfig,
-             rng: np.random.Generator, n: int, on_mask: bool) -> list[Grasp]:
+             rng: np.random.Generator, n: int, on_mask: bool,
+             width_mask: np.ndarray | None = None) -> list[Grasp]:
     if on_mask and mask is not None and mask.any():
         vs, us = np.nonzero(mask)
         pick = rng.integers(0, len(us), n)
@@ -174,18 +234,25 @@ def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config:
         centre = rng.uniform([0, 0], [camera.width - 1, camera.height - 1], (n, 2))
     theta = rng.uniform(-90, 90, n)
     opening_m = rng.uniform(0.01, config.max_opening_m, n)
-    return _grasps(camera, depth, config, centre, theta, opening_m * _px_per_m(camera, depth, centre),
-                   add_extra=False)
+    opening = opening_m * _px_per_m(camera, depth, centre)
+    if config.opening_law != "pair" and width_mask is not None:
+        ratios = config.opening.draw_ratios(rng, n)
+        width = _closing_width(camera, depth, width_mask, config, centre, theta)
+        law = config.opening.written(np.nan_to_num(width, nan=1.0), ratios, camera.width)
+        opening = np.where(np.isfinite(width), law, opening)
+    return _grasps(camera, depth, config, centre, theta, opening, add_extra=False)
 
 
 def _grasps(camera: Camera, depth: np.ndarray, config: SamplerConfig, centre: np.ndarray,
             theta: np.ndarray, opening_px: np.ndarray, add_extra: bool = True) -> list[Grasp]:
-    """Clip to the image and the gripper's opening, set the jaw size, round like Jacquard files."""
+    """Clip to the image (and, by the pair law, to the gripper's opening), set the jaw size, round
+    like Jacquard files. Openings by the jacquard law are written as given, uncapped."""
     centre = np.clip(centre, 0, [camera.width - 1, camera.height - 1])
     ppm = _px_per_m(camera, depth, centre)
-    if add_extra:
-        opening_px = opening_px + config.opening_extra_m * ppm
-    opening_px = np.minimum(opening_px, config.max_opening_m * ppm)
+    if config.opening_law == "pair":
+        if add_extra:
+            opening_px = opening_px + config.opening_extra_m * ppm
+        opening_px = np.minimum(opening_px, config.max_opening_m * ppm)
     jaw_px = config.jaw_m * ppm
     theta = (theta + 90.0) % 180.0 - 90.0
     rows = np.round(np.stack([centre[:, 0], centre[:, 1], theta, opening_px, jaw_px], axis=1), 5)

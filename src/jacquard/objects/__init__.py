@@ -11,6 +11,7 @@ from jacquard.objects.builtin import (
 from jacquard.objects.decompose import (
     CoacdParams,
     Decomposition,
+    DecompositionConfig,
     decompose_mesh,
     default_cache_dir,
     hull_hash,
@@ -38,6 +39,7 @@ __all__ = [
     "BuiltinShape",
     "CoacdParams",
     "Decomposition",
+    "DecompositionConfig",
     "MassProperties",
     "ObjectConfig",
     "ObjectError",

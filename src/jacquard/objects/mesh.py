@@ -3,10 +3,19 @@
 Every format trimesh reads as a scene (GLB/GLTF, multi-object OBJ) is flattened into one mesh with
 the scene graph's transforms applied, because an object is one rigid body. Materials and textures
 are dropped: geometry is all the simulator and the ray caster need (the renderer reads the source).
+
+Meshes as exported are often messy, and most of it is harmless: open surfaces, several bodies,
+non-manifold edges, zero-area and repeated faces, unused vertices (the last three are removed
+here; decomposition and mass properties cope with the rest). One kind is not: a flat stray part
+far from the object (a lone triangle or a construction plane left in the export) has no volume, so
+nothing could collide with it, yet it would set the object's size, shrinking the real object to
+a speck and floating in the rendered images. Such parts are dropped with a warning
+(:func:`drop_stray_sheets`).
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +31,10 @@ MIN_EXTENT = 1e-5
 MAX_EXTENT = 1e5
 # Thinner than this fraction of the longest side is a flat sheet: zero volume, no mass, no collision.
 MIN_THICKNESS_RATIO = 1e-4
+# A flat part is stray when its bounding box stays this fraction of the solid parts' size away from theirs.
+STRAY_MARGIN = 0.05
+
+log = logging.getLogger(__name__)
 
 
 class ObjectError(JacquardError):
@@ -82,8 +95,48 @@ def clean_mesh(mesh: trimesh.Trimesh, path: str | Path) -> trimesh.Trimesh:
     mesh = trimesh.Trimesh(vertices, faces, process=True, validate=True)
     if len(mesh.faces) == 0 or mesh.area <= 0:
         raise ObjectError(path, "degenerate mesh (all triangles have zero area)")
+    mesh = drop_stray_sheets(mesh, path)
     check_solid(mesh.vertices, path)
     return mesh
+
+
+def drop_stray_sheets(mesh: trimesh.Trimesh, path: str | Path) -> trimesh.Trimesh:
+    """``mesh`` without its flat bodies (no volume) that lie apart from its solid ones.
+
+    A body is a set of faces joined by edges. It is stray when it is flat or linear (as in
+    :func:`check_solid`) and its bounding box does not come within :data:`STRAY_MARGIN` of the
+    solid bodies' longest side of their bounding box. Flat parts on or near the object (a label, a
+    leaf) stay.
+    """
+    if mesh.body_count < 2:
+        return mesh
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    bodies = [np.flatnonzero(labels == i) for i in range(int(labels.max()) + 1)]
+    corners = [mesh.vertices[np.unique(mesh.faces[b])] for b in bodies]
+    flat = [not has_volume(c) for c in corners]
+    if all(flat) or not any(flat):
+        return mesh
+    solid = np.vstack([c for c, f in zip(corners, flat, strict=True) if not f])
+    lo, hi = solid.min(axis=0), solid.max(axis=0)
+    margin = STRAY_MARGIN * float((hi - lo).max())
+    stray = [f and bool(np.any((c.min(axis=0) > hi + margin) | (c.max(axis=0) < lo - margin)))
+             for c, f in zip(corners, flat, strict=True)]
+    if not any(stray):
+        return mesh
+    keep = np.concatenate([b for b, s in zip(bodies, stray, strict=True) if not s])
+    log.warning("%s: dropped %d flat stray part(s) (%d triangles) lying apart from the object", path,
+                sum(stray), len(mesh.faces) - len(keep))
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces[np.sort(keep)], process=False)
+    out.remove_unreferenced_vertices()
+    return out
+
+
+def has_volume(vertices: np.ndarray) -> bool:
+    """Whether points spread in all three directions (not coplanar or collinear, as check_solid)."""
+    if len(vertices) < 4:
+        return False
+    singular = np.linalg.svd(vertices - vertices.mean(axis=0), compute_uv=False)
+    return bool(singular[-1] > MIN_THICKNESS_RATIO * singular[0])
 
 
 def check_shape(vertices: np.ndarray, path: str | Path) -> None:

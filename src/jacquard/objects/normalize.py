@@ -1,7 +1,11 @@
 """Normalisation as in the Jacquard paper: a random size, a mass that follows from it, mass properties.
 
-* Size: the longest side of the axis-aligned bounding box is drawn uniformly from a range
-  (default [8, 90] cm).
+* Size: the longest side of the axis-aligned bounding box is drawn from a range (default [8, 90] cm)
+  by a size law: ``uniform`` (the paper's words), ``log-uniform`` (closest to the object sizes of
+  the real Jacquard samples, the default: see docs/objects.md) or ``metric`` (the mesh's own size,
+  where its source gives a unit, clamped to the range). With ``gripper_fit``, a size at which no
+  part of the object is thin enough for the gripper anywhere is redrawn from the law
+  (the count is recorded), so no scene is spent on an object too big to grasp.
 * Mass: **linear in the longest side** through the paper's two anchors, 80 g at 8 cm and 900 g at
   90 cm. With these defaults the line is exactly ``mass [kg] = longest side [m] × 1 kg/m``. Outside the
   anchors (a custom size range) the same line is extrapolated, floored at 1 g.
@@ -22,6 +26,9 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 MIN_MASS_KG = 1e-3
+GRASPABLE_QUANTILE = 0.05  # the thinnest 5% of the surface (by area) is where a gripper may close
+THICKNESS_SAMPLES = 2000
+SIDEWAYS_COS = 0.5  # surfaces within 60° of the thinnest axis face up or down at rest
 _GRID_CELLS = 250_000
 _MIN_CELLS_PER_AXIS = 12
 
@@ -53,10 +60,123 @@ def canonical_frame(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     return -(lo + hi) / 2.0, 1.0 / float((hi - lo).max())
 
 
-def draw_longest_side(rng: np.random.Generator, size_range: tuple[float, float]) -> float:
-    """Longest bounding-box side in metres, uniform over ``size_range``."""
+SIZE_LAWS = ("uniform", "log-uniform", "metric")
+
+
+@dataclass(frozen=True)
+class SizeRule:
+    """How an object's longest side is drawn (the size settings of ``ObjectConfig``)."""
+
+    law: str = "log-uniform"
+    size_range: tuple[float, float] = (0.08, 0.90)
+    gripper_fit: bool = True
+    fit_width: float = 0.085  # a part at most this wide (m) fits the gripper's opening
+    max_redraws: int = 20
+
+
+@dataclass(frozen=True)
+class SizeDraw:
+    """The drawn longest side (m) and how it came about (recorded in scene.json)."""
+
+    longest_side: float
+    law: str
+    redraws: int = 0
+    fits: bool | None = None  # thin enough somewhere for the gripper (None: not checked)
+    own_size: float | None = None  # the mesh's own longest side in metres, where known
+
+    def to_dict(self) -> dict:
+        return {"law": self.law, "longest_side_m": self.longest_side, "redraws": self.redraws,
+                "fits_gripper": self.fits, "own_size_m": self.own_size}
+
+
+def given_size(longest_side: float) -> SizeDraw:
+    """A size fixed by the caller (a recorded object being rebuilt)."""
+    return SizeDraw(float(longest_side), "given")
+
+
+def draw_longest_side(rng: np.random.Generator, size_range: tuple[float, float],
+                      law: str = "uniform") -> float:
+    """One longest side in metres from ``size_range``: uniform, or uniform in its logarithm."""
     lo, hi = size_range
-    return float(rng.uniform(lo, hi))
+    if law == "uniform":
+        return float(rng.uniform(lo, hi))
+    if law == "log-uniform":
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    raise ValueError(f"size law {law!r} draws no random size (use one of {SIZE_LAWS})")
+
+
+def draw_size(rng: np.random.Generator, rule: SizeRule, *, own_size_m: float | None,
+              min_part_width: float | None) -> SizeDraw:
+    """The longest side of one object by ``rule``.
+
+    ``min_part_width`` is the object's :func:`graspable_width` at longest side 1 (None: not known,
+    no fit check). ``metric`` uses ``own_size_m`` clamped to the range (a ValueError when
+    unknown). With ``rule.gripper_fit``, a random size at which even the narrowest part is wider than
+    ``rule.fit_width`` is redrawn, at most ``rule.max_redraws`` times; then it is drawn from the law
+    restricted to the sizes that fit (what endless redrawing would give; recorded as
+    ``max_redraws + 1``). Only an object too thick even at the smallest size keeps its first draw
+    (and is then reported ungraspable at its size).
+    """
+    lo, hi = rule.size_range
+
+    def fits(size: float) -> bool | None:
+        return None if min_part_width is None else bool(min_part_width * size <= rule.fit_width)
+
+    if rule.law == "metric":
+        if own_size_m is None:
+            raise ValueError("the metric size law needs the mesh's unit (ShapeNetSem's, or --unit for "
+                             "a folder of meshes)")
+        size = float(np.clip(own_size_m, lo, hi))
+        return SizeDraw(size, rule.law, 0, fits(size), own_size_m)
+    first = draw_longest_side(rng, rule.size_range, rule.law)
+    if not rule.gripper_fit or min_part_width is None or fits(first):
+        return SizeDraw(first, rule.law, 0, fits(first), own_size_m)
+    for redraw in range(1, rule.max_redraws + 1):
+        size = draw_longest_side(rng, rule.size_range, rule.law)
+        if fits(size):
+            return SizeDraw(size, rule.law, redraw, True, own_size_m)
+    largest = rule.fit_width / min_part_width
+    if largest >= lo:  # the law restricted to the sizes that fit: what endless redrawing would give
+        size = draw_longest_side(rng, (lo, min(hi, largest)), rule.law)
+        return SizeDraw(size, rule.law, rule.max_redraws + 1, True, own_size_m)
+    return SizeDraw(first, rule.law, rule.max_redraws, False, own_size_m)
+
+
+def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
+                    samples: int = THICKNESS_SAMPLES) -> float:
+    """How thin the object is where a gripper from above can close on it: a low quantile of its
+    local thickness across sideways surfaces.
+
+    The local thickness at a surface point is the distance to the nearest surface along its normal,
+    either way (a ray inwards crosses a solid wall; outwards, from a cavity's wall, it crosses the
+    cavity), which is what a parallel gripper must span there. Grasps are seen from above, so they
+    close roughly horizontally, and an object comes to rest on its flattest side: surfaces facing
+    along the object's thinnest principal axis (within 60°) are left out, since a cereal box lying
+    flat cannot be grasped across its thickness. A low quantile by area, not the minimum, so that a
+    sliver or a sharp edge does not make a big object look graspable. Deterministic (fixed sample
+    seed); in the mesh's units.
+    """
+    points, faces = trimesh.sample.sample_surface(mesh, samples, seed=0)
+    normals = mesh.face_normals[faces]
+    spread = np.cov((points - points.mean(axis=0)).T)
+    thinnest = np.linalg.eigh(spread)[1][:, 0]
+    sideways = np.abs(normals @ thinnest) < SIDEWAYS_COS
+    if sideways.sum() >= samples // 10:
+        points, normals = points[sideways], normals[sideways]
+    scale = float(np.ptp(mesh.vertices, axis=0).max())
+    eps = 1e-4 * scale
+    hits = np.full(len(points), np.inf)
+    for sign in (-1.0, 1.0):
+        directions = sign * normals
+        origins = points + directions * eps
+        where, ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=False)
+        if len(ray):
+            distance = np.linalg.norm(where - origins[ray], axis=1) + eps
+            np.minimum.at(hits, ray, distance)
+    finite = hits[np.isfinite(hits)]
+    if not len(finite):  # nothing opposite anywhere: a sheet; as wide as the object is long
+        return scale
+    return float(np.quantile(np.where(np.isfinite(hits), hits, scale), quantile))
 
 
 def mass_from_size(

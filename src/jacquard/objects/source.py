@@ -21,10 +21,25 @@ import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from jacquard.objects.builtin import builtin_family, builtin_name, builtin_shape
-from jacquard.objects.decompose import CoacdParams, clean_hulls, decompose_mesh, hull_hash
+from jacquard.objects.builtin import NOMINAL_LONGEST_SIDE, builtin_family, builtin_name, builtin_shape
+from jacquard.objects.decompose import (
+    CoacdParams,
+    Decomposition,
+    DecompositionConfig,
+    clean_hulls,
+    decompose_mesh,
+    hull_hash,
+)
 from jacquard.objects.mesh import MESH_SUFFIXES, ObjectError, load_mesh
-from jacquard.objects.normalize import canonical_frame, draw_longest_side, mass_from_size, mass_properties
+from jacquard.objects.normalize import (
+    SizeRule,
+    canonical_frame,
+    draw_size,
+    given_size,
+    graspable_width,
+    mass_from_size,
+    mass_properties,
+)
 from jacquard.objects.shapenet import ShapeNetEntry, is_shapenet_root, load_shapenet_mesh, read_catalogue
 from jacquard.objects.types import PreparedObject
 
@@ -39,20 +54,25 @@ class ObjectConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    size_law: Literal["uniform", "log-uniform", "metric"] = Field(
+        "log-uniform", description="how the longest side is drawn from size_range_m: uniform, uniform in "
+        "its logarithm (closest to real Jacquard), or the mesh's own size clamped to the range")
     size_range_m: tuple[float, float] = Field(
-        (0.08, 0.90), description="longest bounding-box side, drawn uniformly from this range (metres)"
+        (0.08, 0.90), description="range of the longest bounding-box side (metres)"
     )
+    unit: float | None = Field(None, gt=0, description="metres per file unit of a folder's meshes "
+                               "(the metric size law; ShapeNetSem gives its own)")
+    gripper_fit: bool = Field(True, description="redraw a size at which no part fits the gripper")
+    fit_width_m: float = Field(0.085, gt=0, description="a part at most this wide fits the gripper "
+                               "(the 10 cm opening less the clearance candidates need)")
+    max_size_redraws: int = Field(20, ge=0, description="redraws of a size that does not fit, at most")
     mass_law: tuple[SizeMass, SizeMass] = Field(
         ((0.08, 0.08), (0.90, 0.90)),
         description="two (longest side m, mass kg) anchors; mass is linear in the longest side",
     )
-    coacd_threshold: float = Field(0.05, gt=0, description="CoACD concavity threshold (lower: more hulls)")
-    coacd_max_hulls: int = Field(-1, description="cap on the number of hulls (-1: no cap)")
-    coacd_resolution: int = Field(2000, gt=0)
-    coacd_preprocess_resolution: int = Field(50, gt=0)
-    coacd_mcts_iterations: int = Field(150, gt=0)
-    coacd_seed: int = 0
-    coacd_time_limit_s: float = Field(300.0, gt=0, description="decomposition is killed after this")
+    decomposition: DecompositionConfig = Field(
+        DecompositionConfig(), description="collision hulls: CoACD settings, time limits, fallbacks, "
+        "simplification of large meshes (docs/decomposition.md)")
     cache_dir: Path | None = Field(None, description="hull cache; default $JACQUARD_CACHE/hulls or ~/.cache")
 
     @model_validator(mode="after")
@@ -65,15 +85,13 @@ class ObjectConfig(BaseModel):
             raise ValueError(f"mass_law needs two different sizes and positive masses, got {self.mass_law}")
         return self
 
+    def size_rule(self) -> SizeRule:
+        return SizeRule(self.size_law, self.size_range_m, self.gripper_fit, self.fit_width_m,
+                        self.max_size_redraws)
+
     def coacd_params(self) -> CoacdParams:
-        return CoacdParams(
-            threshold=self.coacd_threshold,
-            max_convex_hull=self.coacd_max_hulls,
-            preprocess_resolution=self.coacd_preprocess_resolution,
-            resolution=self.coacd_resolution,
-            mcts_iterations=self.coacd_mcts_iterations,
-            seed=self.coacd_seed,
-        )
+        """The first CoACD stage's parameters (``decomposition.coacd``)."""
+        return self.decomposition.coacd
 
 
 @dataclass(frozen=True)
@@ -207,49 +225,57 @@ def prepare_object(
 ) -> PreparedObject:
     """Load, normalise and decompose one object.
 
-    The size comes first: unless ``longest_side`` (metres) is given, to rebuild a recorded object,
-    exactly one number is drawn from ``seed`` (or from the generator passed), before anything is
-    loaded: ``longest_side = rng.uniform(*config.size_range_m)``. Nothing else uses that stream.
+    Unless ``longest_side`` (metres) is given, to rebuild a recorded object, the size is drawn from
+    ``seed`` (or from the generator passed) by the configured size law
+    (:func:`~jacquard.objects.normalize.draw_size`); nothing else uses that stream.
 
-    * A built-in is then built at that size (:func:`~jacquard.objects.builtin.builtin_shape`
-      with ``ref.index``, ``ref.seed`` and ``longest_side``): its graspable parts have absolute
-      sizes, so it is only centred, never scaled (``scale == 1``). The same ``(ref, longest_side)``
-      rebuilds the identical geometry and hull hash.
-    * Any other mesh is loaded, brought to a size-free canonical frame (bounding box centred,
-      longest side 1) where it is decomposed (so the hull cache serves every size), then scaled
-      to ``longest_side``.
+    * A built-in is built at that size (:func:`~jacquard.objects.builtin.builtin_shape` with
+      ``ref.index``, ``ref.seed`` and ``longest_side``): its graspable parts have absolute sizes, so
+      it is only centred, never scaled (``scale == 1``), and always fits the gripper somewhere.
+      The same ``(ref, longest_side)`` rebuilds the identical geometry and hull hash.
+    * Any other mesh is loaded and brought to a size-free canonical frame (bounding box centred,
+      longest side 1) where it is decomposed (so the hull cache serves every size); the size is
+      drawn next, since the gripper-fit check needs the hulls' widths; then it is scaled.
 
     The result's frame has its origin at the centre of mass and the source's axes (ShapeNet models
     already upright); ``scale`` and ``extra["translation"]`` map the source mesh as loaded (for a
     built-in: as built at this size) to it: ``p = scale * p_source + translation``.
+    ``extra["size"]`` records how the size was drawn (law, redraws, part width).
     """
     config = config or ObjectConfig()
-    if longest_side is None:
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        longest_side = draw_longest_side(rng, config.size_range_m)
-    longest_side = float(longest_side)
-    mesh, pieces = load_raw(ref, longest_side)
-    if ref.kind == "builtin" and pieces is not None:
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if ref.kind == "builtin":
+        size = given_size(longest_side) if longest_side is not None else draw_size(
+            rng, config.size_rule(), own_size_m=NOMINAL_LONGEST_SIDE, min_part_width=None)
+        width = None
+        mesh, pieces = load_raw(ref, size.longest_side)
+        if pieces is None:
+            raise ObjectError(ref.source, "built-in object without convex pieces")
         lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
         scale, shift = 1.0, -(lo + hi) / 2.0
         scaled = trimesh.Trimesh(mesh.vertices + shift, mesh.faces, process=False)
         hulls = clean_hulls([p + shift for p in pieces], scaled.convex_hull.volume)
-        hull_method = "builtin"
+        decomposition: dict[str, Any] = {"method": "builtin"}
     else:
+        mesh, _ = load_raw(ref)
         offset, factor = canonical_frame(mesh.vertices)
         canonical = trimesh.Trimesh((mesh.vertices + offset) * factor, mesh.faces, process=False)
-        found = decompose_mesh(
-            canonical,
-            config.coacd_params(),
-            cache_dir=config.cache_dir,
-            time_limit_s=config.coacd_time_limit_s,
-            name=ref.source,
-        )
-        hull_method = found.method
-        scale, shift = factor * longest_side, offset * factor * longest_side
-        scaled = trimesh.Trimesh(canonical.vertices * longest_side, canonical.faces, process=False)
-        hulls = [h * longest_side for h in found.hulls]
+        found = decompose_canonical(canonical, config, ref.source)
+        decomposition = found.record()
+        width = graspable_width(canonical)
+        if longest_side is not None:
+            size = given_size(longest_side)
+        else:
+            try:
+                size = draw_size(rng, config.size_rule(), own_size_m=source_size_m(ref, mesh, config),
+                                 min_part_width=width)
+            except ValueError as exc:
+                raise ObjectError(ref.source, str(exc)) from exc
+        scale, shift = factor * size.longest_side, offset * factor * size.longest_side
+        scaled = trimesh.Trimesh(canonical.vertices * size.longest_side, canonical.faces, process=False)
+        hulls = [h * size.longest_side for h in found.hulls]
 
+    longest_side = size.longest_side
     mass = mass_from_size(longest_side, config.mass_law)
     try:
         props = mass_properties(scaled, hulls).with_mass(mass)
@@ -271,10 +297,33 @@ def prepare_object(
         extra={
             "ref": ref.to_dict(),
             "longest_side": longest_side,
+            "size": size.to_dict(),
+            "graspable_width_m": None if width is None else width * longest_side,
             "translation": (shift - com).tolist(),
             "volume": props.volume,
             "mass_method": props.method,
-            "hull_method": hull_method,
+            "hull_method": decomposition["method"],
+            "decomposition": decomposition,
             "watertight": bool(mesh.is_watertight),
         },
     )
+
+
+def source_size_m(ref: ObjectRef, mesh: trimesh.Trimesh, config: ObjectConfig) -> float | None:
+    """The mesh's own longest side in metres, where its source says what its unit is (else None).
+
+    ShapeNetSem meshes arrive in metres (its ``unit`` column is applied on loading); a folder's meshes
+    are in ``config.unit`` metres per file unit when that is set.
+    """
+    extent = float(np.ptp(mesh.vertices, axis=0).max())
+    if ref.kind == "shapenet":
+        return extent
+    return extent * config.unit if config.unit is not None else None
+
+
+# --- decomposition (collision hulls in the canonical frame) ----------------------------------------
+
+
+def decompose_canonical(canonical: trimesh.Trimesh, config: ObjectConfig, name: str) -> Decomposition:
+    """Collision hulls of a mesh in its canonical frame (longest side 1), by the configured method."""
+    return decompose_mesh(canonical, config.decomposition, cache_dir=config.cache_dir, name=name)

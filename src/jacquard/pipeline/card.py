@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from jacquard.camera import jacquard_camera
 from jacquard.io import write_text_atomic
 from jacquard.pipeline.manifest import read_manifest
+from jacquard.yields import yield_figures
 
 if TYPE_CHECKING:
     from jacquard.generate import GenerateConfig
@@ -19,8 +20,8 @@ CARD_SCHEMA = "jacquard.dataset"
 
 
 def card_counts(root: Path) -> dict:
-    """Counts over every manifest record in ``root`` (all shards that wrote there)."""
-    records = read_manifest(root).values()
+    """Counts and yield over every manifest record in ``root`` (all shards that wrote there)."""
+    records = list(read_manifest(root).values())
     by_status: dict[str, int] = {}
     for r in records:
         by_status[r["status"]] = by_status.get(r["status"], 0) + 1
@@ -31,6 +32,7 @@ def card_counts(root: Path) -> dict:
         "grasps": sum(r.get("grasps", 0) for r in ok),
         "positions": sum(r.get("positions", 0) for r in ok),
         "scenes_by_status": dict(sorted(by_status.items())),
+        "yield": yield_figures(records),
     }
 
 
@@ -58,6 +60,9 @@ def write_card(root: Path, spec: str, config: GenerateConfig) -> dict:
         "version": 1,
         "objects": spec,
         "config": config.model_dump(mode="json"),
+        "size_law": {"law": config.objects.size_law, "range_m": list(config.objects.size_range_m),
+                     "gripper_fit": config.objects.gripper_fit, "fit_width_m": config.objects.fit_width_m,
+                     "unit": config.objects.unit},
         "camera": jacquard_camera(config.resolution).to_dict(),
         "gripper": config.gripper.model_dump(mode="json"),
         "versions": package_versions(),

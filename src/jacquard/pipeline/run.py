@@ -40,8 +40,10 @@ def remove_leftovers(out: Path, job: SceneJob) -> None:
 def recovered_outcome(job: SceneJob, scene_json: Path) -> SceneOutcome:
     info = json.loads(scene_json.read_text(encoding="utf-8"))
     stats = info.get("stats", {})
+    obj = info.get("object", {})
+    size = {**(obj.get("size") or {}), "graspable_width_m": obj.get("graspable_width_m")}
     return SceneOutcome(job.ref.name, job.k, "ok", stats.get("rows", len(info.get("grasps", []))),
-                        stats.get("positions", 0), {}, stats=stats)
+                        stats.get("positions", 0), {}, stats=stats, size=size)
 
 
 def generate_dataset(

@@ -7,7 +7,12 @@ ShapeNet's unit and alignment), so the rendered surface is the ray-cast one.
 
 Textures that a mesh names but that cannot be read (a missing file, broken bytes) are not fatal:
 those materials fall back to the renderer's drawn material and a warning says which file is at
-fault. trimesh drops such images silently, so OBJ material libraries are checked here directly.
+fault. An OBJ's diffuse maps are found here rather than by trimesh, which drops what it cannot
+find silently and misses maps that are there: its ``map_Kd`` takes options (``-s 1 1 1 tex.png``)
+for part of the file name, Windows paths (``textures\\tex.png``) and names whose case differs from
+the file's are not found; and a path that leaves the OBJ's folder (``../../textures/tex.png``, as
+written on the machine that exported it) must be found by its file name beside the MTL. See
+:func:`find_texture` for where a map is looked for.
 """
 
 from __future__ import annotations
@@ -102,7 +107,7 @@ def _warn(message: str) -> None:
 
 def _load_source_visuals(ref: ObjectRef, obj: PreparedObject) -> VisualMesh | None:
     path = Path(ref.path)  # type: ignore[arg-type]
-    broken = _broken_obj_textures(path) if path.suffix.lower() == ".obj" else {}
+    maps = obj_diffuse_maps(path) if path.suffix.lower() == ".obj" else {}
     scene = trimesh.load(path, force="scene", process=False)
     parts = []
     for node in scene.graph.nodes_geometry:
@@ -112,7 +117,8 @@ def _load_source_visuals(ref: ObjectRef, obj: PreparedObject) -> VisualMesh | No
             parts.append((geom, transform))
     if not parts:
         return None
-    out = _assemble(parts, _source_to_object(ref, obj), broken, ref.source)
+    out = _without_stray_faces(_assemble(parts, _source_to_object(ref, obj), maps, ref.source),
+                               np.asarray(obj.mesh_vertices, float))
     if not _same_frame(out.vertices[np.unique(out.faces)], obj.mesh_vertices):
         _warn(f"{ref.source}: the mesh's visual surface does not match its prepared geometry; "
               "rendering the geometry with a fallback material")
@@ -131,6 +137,30 @@ def _source_to_object(ref: ObjectRef, obj: PreparedObject) -> np.ndarray:
     return s @ t
 
 
+def _without_stray_faces(visual: VisualMesh, vertices: np.ndarray) -> VisualMesh:
+    """The visual mesh less the faces wholly apart from the prepared geometry's bounding box: the
+    stray flat parts the loader dropped (``objects.mesh.drop_stray_sheets``)."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    tol = _FRAME_TOLERANCE * float(np.max(hi - lo))
+    tri = visual.vertices[visual.faces]
+    apart = np.any((tri.min(axis=1) > hi + tol) | (tri.max(axis=1) < lo - tol), axis=1)
+    if not apart.any():
+        return visual
+    keep = ~apart
+    materials, face_material = visual.materials, visual.face_material
+    if face_material is not None:  # only the materials the remaining faces use
+        used, face_material = np.unique(face_material[keep], return_inverse=True)
+        materials = [materials[i] for i in used]
+    return VisualMesh(
+        vertices=visual.vertices,
+        faces=visual.faces[keep],
+        materials=materials,
+        face_material=face_material,
+        corner_uv=None if visual.corner_uv is None else visual.corner_uv[keep],
+        corner_color=None if visual.corner_color is None else visual.corner_color[keep],
+    )
+
+
 def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
     lo_a, hi_a = a.min(axis=0), a.max(axis=0)
     lo_b, hi_b = b.min(axis=0), b.max(axis=0)
@@ -139,7 +169,7 @@ def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
                 and np.all(np.abs(hi_a - hi_b) <= _FRAME_TOLERANCE * size))
 
 
-def _assemble(parts: list, source_to_object: np.ndarray, broken: dict[str, str],
+def _assemble(parts: list, source_to_object: np.ndarray, maps: dict[str, Path | str],
               source: str) -> VisualMesh:
     """Concatenate the scene's meshes, one material per part (equal materials shared)."""
     vertices, faces, uvs, colors, face_mat = [], [], [], [], []
@@ -150,7 +180,7 @@ def _assemble(parts: list, source_to_object: np.ndarray, broken: dict[str, str],
     for geom, transform in parts:
         v = trimesh.transformations.transform_points(geom.vertices, source_to_object @ transform)
         f = np.asarray(geom.faces, dtype=np.int64)
-        mat, uv, color = _part_visuals(geom, broken, source)
+        mat, uv, color = _part_visuals(geom, maps, source)
         key = id(getattr(geom.visual, "material", None)) if mat is not None else -1
         if key not in keys:
             keys[key] = len(materials)
@@ -173,7 +203,7 @@ def _assemble(parts: list, source_to_object: np.ndarray, broken: dict[str, str],
     )
 
 
-def _part_visuals(geom: trimesh.Trimesh, broken: dict[str, str],
+def _part_visuals(geom: trimesh.Trimesh, maps: dict[str, Path | str],
                   source: str) -> tuple[SurfaceMaterial | None, np.ndarray | None, np.ndarray | None]:
     """(material, corner UVs (m, 3, 2), corner linear RGBA (m, 3, 4)) of one part; None where absent."""
     visual = geom.visual
@@ -189,19 +219,23 @@ def _part_visuals(geom: trimesh.Trimesh, broken: dict[str, str],
         return SurfaceMaterial("colours", use_colors=True), None, rgba
     if not isinstance(visual, trimesh.visual.TextureVisuals):
         return None, None, None
-    material = _surface_material(visual.material, broken, source)
+    material = _surface_material(visual.material, maps, source)
     if visual.uv is None or material.image is None:
         material.image = None
         return material, None, None
     return material, np.asarray(visual.uv, float)[faces], None
 
 
-def _surface_material(material: object, broken: dict[str, str], source: str) -> SurfaceMaterial:
-    """A trimesh material (OBJ ``SimpleMaterial`` or glTF ``PBRMaterial``) as a SurfaceMaterial."""
+def _surface_material(material: object, maps: dict[str, Path | str], source: str) -> SurfaceMaterial:
+    """A trimesh material (OBJ ``SimpleMaterial`` or glTF ``PBRMaterial``) as a SurfaceMaterial.
+
+    ``maps`` are an OBJ's diffuse maps by material name (:func:`obj_diffuse_maps`): a file, loaded
+    here in place of whatever trimesh made of it, or what is wrong with it.
+    """
     name = str(getattr(material, "name", None) or "material")
-    if name in broken:
-        _warn(f"{source}: texture {broken[name]} of material {name!r}; rendering it with a fallback "
-              "material")
+    found = maps.get(name)
+    if isinstance(found, str):
+        _warn(f"{source}: material {name!r}: texture {found}; rendering it with a fallback material")
         return SurfaceMaterial(name, fallback=True)
     if isinstance(material, trimesh.visual.material.PBRMaterial):
         factor = np.ones(4) if material.baseColorFactor is None else np.asarray(material.baseColorFactor)
@@ -217,16 +251,30 @@ def _surface_material(material: object, broken: dict[str, str], source: str) -> 
     glossiness = float(getattr(material, "glossiness", None) or 0.0)
     # As Blender's OBJ importer: Ns in 0..1000 → roughness 1 - sqrt(Ns / 1000).
     roughness = float(np.clip(1.0 - np.sqrt(np.clip(glossiness, 0, 1000) / 1000.0), 0.2, 1.0))
-    image = _rgba_image(getattr(material, "image", None), name, source)
+    if isinstance(found, Path):
+        image = _rgba_image(_open_image(found), name, source)
+    else:
+        image = _rgba_image(getattr(material, "image", None), name, source)
     # As Blender's OBJ importer: a diffuse map replaces Kd (glTF's factor, above, multiplies its map).
     color = (1.0, 1.0, 1.0) if image is not None else tuple(map(float, srgb_to_linear(diffuse[:3])))
     return SurfaceMaterial(name, base_color=(*color, 1.0), image=image, roughness=roughness)
+
+
+def _open_image(path: Path) -> Image.Image:
+    with Image.open(path) as im:
+        im.load()
+        return im.copy()
 
 
 def _rgba_image(image: object, name: str, source: str) -> np.ndarray | None:
     if image is None:
         return None
     try:
+        mode = getattr(image, "mode", "")
+        if mode == "F" or mode.startswith("I"):  # 16-bit, 32-bit or float greys: Pillow would clip them
+            grey = np.asarray(image, dtype=np.float64)
+            top = 1.0 if mode == "F" else 65535.0 if grey.max() > 255 else 255.0
+            image = Image.fromarray(np.clip(grey / top * 255.0 + 0.5, 0, 255).astype(np.uint8))
         return np.asarray(image.convert("RGBA"), dtype=np.uint8)  # type: ignore[attr-defined]
     except Exception as exc:
         _warn(f"{source}: texture of material {name!r} is unreadable ({exc}); using its base colour")
@@ -234,37 +282,96 @@ def _rgba_image(image: object, name: str, source: str) -> np.ndarray | None:
 
 
 _MTLLIB = re.compile(r"^\s*mtllib\s+(.+?)\s*$", re.IGNORECASE | re.MULTILINE)
+# map_Kd options and how many values each takes (-o, -s, -t: one to three numbers)
+_MAP_OPTIONS = {"-blendu": 1, "-blendv": 1, "-bm": 1, "-boost": 1, "-cc": 1, "-clamp": 1, "-imfchan": 1,
+                "-mm": 2, "-texres": 1, "-type": 1, "-o": 3, "-s": 3, "-t": 3}
 
 
-def _broken_obj_textures(path: Path) -> dict[str, str]:
-    """Material name → what is wrong with its diffuse texture, for the OBJ's material libraries."""
+def map_file_name(statement: str) -> str:
+    """The file name of a ``map_Kd`` statement's arguments, options skipped (spaces in it kept)."""
+    words = statement.split()
+    i = 0
+    while i < len(words) and words[i].lower() in _MAP_OPTIONS:
+        count = _MAP_OPTIONS[words[i].lower()]
+        i += 1
+        if count == 3:  # up to three numbers
+            taken = 0
+            while taken < 3 and i < len(words) - 1 and _is_number(words[i]):
+                i, taken = i + 1, taken + 1
+        else:
+            i += min(count, max(0, len(words) - 1 - i))
+    return " ".join(words[i:]).strip().strip('"')
+
+
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+def find_texture(name: str, folders: list[Path]) -> Path | None:
+    """The file an MTL's ``name`` refers to, looked for as Blender and trimesh would and more.
+
+    In each folder (the MTL's, then the OBJ's): the path as written (``\\`` read as ``/``), then its
+    base name (exporters write paths of the machine they ran on), each first exactly, then ignoring
+    case (a model from a case-insensitive file system). An absolute path is tried as it is first.
+    """
+    written = name.replace("\\", "/")
+    base = written.rsplit("/", 1)[-1]
+    if not base:
+        return None
+    candidates: list[Path] = []
+    if Path(written).is_absolute():
+        candidates.append(Path(written))
+    for folder in folders:
+        candidates += [folder / written.lstrip("/"), folder / base]
+    for c in candidates:
+        if c.is_file():
+            return c
+    for c in candidates:  # the same places, ignoring the case of the file name
+        folder = c.parent
+        if folder.is_dir():
+            lower = c.name.lower()
+            for entry in sorted(folder.iterdir()):
+                if entry.name.lower() == lower and entry.is_file():
+                    return entry
+    return None
+
+
+def obj_diffuse_maps(path: Path) -> dict[str, Path | str]:
+    """Material name → its diffuse map's file, or what is wrong with it, for an OBJ's material libraries."""
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError:
         return {}
-    broken: dict[str, str] = {}
+    maps: dict[str, Path | str] = {}
     for lib in _MTLLIB.findall(text):
-        mtl = path.parent / lib
-        if not mtl.is_file():
+        mtl = find_texture(lib.strip().strip('"'), [path.parent])
+        if mtl is None:
             continue  # no library: trimesh gives plain geometry, nothing to fall back from
         current = None
         for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
-            words = line.split()
+            words = line.split(maxsplit=1)
             if not words:
                 continue
             key = words[0].lower()
             if key == "newmtl" and len(words) > 1:
-                current = " ".join(words[1:])
+                current = " ".join(words[1].split())
             elif key == "map_kd" and current is not None and len(words) > 1:
-                problem = _texture_problem(mtl.parent / words[-1].replace("\\", "/"))
-                if problem:
-                    broken[current] = problem
-    return broken
+                name = map_file_name(words[1])
+                found = find_texture(name, [mtl.parent, path.parent]) if name else None
+                if found is None:
+                    maps[current] = (f"{name!r} named in {mtl} is missing (looked for as written and by its "
+                                     "file name beside the MTL and the OBJ, in any case)")
+                else:
+                    problem = _texture_problem(found)
+                    maps[current] = problem if problem else found
+    return maps
 
 
 def _texture_problem(path: Path) -> str | None:
-    if not path.is_file():
-        return f"{path} is missing"
     try:
         with Image.open(path) as im:
             im.load()

@@ -102,6 +102,14 @@ class SettleConfig(_Config):
     confirm_time: float = Field(0.5, gt=0, description="rest is confirmed this long in the trial physics, s")
     confirm_distance: float = Field(0.001, gt=0, description="max com motion during confirmation, m")
     confirm_angle: float = Field(0.01, gt=0, description="max rotation during confirmation, rad")
+    damping_after: float = Field(
+        3.0, ge=0, description="an object not at rest after this much simulated time goes on with "
+        "kinetic damping (see sim.settle), s"
+    )
+    damping_after_failures: int = Field(
+        2, ge=1, description="... or once this many confirmations failed (at rest, but in a pose the "
+        "trial physics does not keep)"
+    )
 
 
 class GripperConfig(_Config):
@@ -128,7 +136,8 @@ class GripperConfig(_Config):
     close_overshoot: float = Field(0.01, ge=0, description="finger target this far past closed, m")
     arm_kp: float = Field(20000.0, gt=0, description="palm position servo gain along each axis, N/m")
     arm_dampratio: float = Field(1.0, ge=0)
-    opening_margin: float = Field(0.01, ge=0, description="pre-grasp opening = grasp opening + this, m")
+    opening_margin: float = Field(
+        0.01, ge=0, description="pre-grasp opening = grasp opening + this, at most max_opening, m")
 
     @field_validator("jaw_sizes")
     @classmethod

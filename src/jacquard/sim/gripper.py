@@ -76,7 +76,14 @@ class GripperGeometry:
         return self.config.max_opening / 2
 
     def pregrasp_half_opening(self, opening: float) -> float:
-        """Half of (grasp opening + margin), capped at the maximum opening."""
+        """Half of (grasp opening + margin), capped at the maximum opening.
+
+        The one place a grasp's opening becomes the simulated jaw opening, for annotation and SGT
+        alike (``TrialScript.plan``). A rectangle may be wider than the gripper (real Jacquard
+        writes ~1.5× the object's width, so 29% of its openings exceed 10 cm; a prediction can be
+        anything): every opening from ``max_opening - opening_margin`` up is simulated with the
+        jaws at ``max_opening``.
+        """
         return min(opening + self.config.opening_margin, self.config.max_opening) / 2
 
     def finger_center(self, sign: int, half_opening: float) -> np.ndarray:

@@ -7,6 +7,23 @@ angular speed stay below the thresholds for ``rest_time`` of simulated time; sim
 (``max_sim_time``) and real time (``max_wall_time``) both bound the search. The model is plane +
 object only (the gripper does not exist yet); the trial model has the same contacts, so the recorded
 pose is at rest there too.
+
+Some objects never meet the velocity thresholds. A rounded bottom or a wobbling toy keeps rocking
+(rolling friction even holds it tilted, where the trial physics lets it roll on); a heavy hull lying
+on a facet can chatter: MuJoCo's contact set flickers between one and four points at micrometre
+penetrations and kicks the body every few steps while it stays in place. Those objects are settled
+with damping. Once ``damping_after`` simulated seconds have passed, or ``damping_after_failures``
+confirmations have failed, the search goes on in the trial physics itself (no rolling friction)
+with *kinetic damping*, the dynamic-relaxation rule: whenever the object's kinetic energy falls from
+one step to the next, its velocity is set to zero. A rocking body is stopped as it swings through
+the bottom of its well, so it is left there with almost no energy; the forces are never changed, so
+only a pose the trial physics holds can stay put. While damped, "at rest" means the object stayed
+within ``confirm_distance`` and ``confirm_angle`` of one pose for ``rest_time`` (chatter of
+micrometres passes, rocking does not), and the usual undamped confirmation follows. (Viscous
+damping on the free joint was tried first: strong enough to stop a slow rocker, it also turns the
+swing into a creep that takes longer than the time limit, and no one damping suits all sizes.)
+An object that settles before either trigger is simulated exactly as without this stage;
+``SettleResult.damping_start`` says whether and when damping began.
 """
 
 from __future__ import annotations
@@ -71,13 +88,34 @@ class SettleResult:
     sim_time: float
     steps: int
     wall_time: float
+    damping_start: float | None = None  # simulated s at which damping began; None: it was not needed
+    failed_confirmations: int = 0
+
+    @property
+    def damped(self) -> bool:
+        """True when the object needed damping to come to rest."""
+        return self.damping_start is not None
+
+    def to_dict(self) -> dict:
+        """What a scene file records (deterministic: no wall time)."""
+        return {
+            "settled": self.settled,
+            "reason": self.reason,
+            "sim_time": self.sim_time,
+            "steps": self.steps,
+            "damped": self.damped,
+            "damping_start": self.damping_start,
+            "failed_confirmations": self.failed_confirmations,
+            "drop": self.drop.to_dict(),
+        }
 
     def require(self) -> SettleResult:
         """Self if settled, else a :class:`SettleError` saying which limit stopped it."""
         if not self.settled:
             raise SettleError(
                 f"object did not come to rest ({self.reason}) after {self.sim_time:.2f} s simulated, "
-                f"{self.wall_time:.2f} s real; last position {np.round(self.pose.position, 4).tolist()}"
+                f"{self.wall_time:.2f} s real{', damped' if self.damped else ''}; "
+                f"last position {np.round(self.pose.position, 4).tolist()}"
             )
         return self
 
@@ -120,38 +158,59 @@ def settle(
     the velocity thresholds hold for ``rest_time``; (B) restart from that pose at zero velocity in
     the trial physics (``physics`` itself) for ``confirm_time`` and require the object to stay put,
     so a pose balanced only by rolling friction (a cylinder on its rim) is not taken for rest.
+    Once a damping trigger fires (see the module docstring), (A) goes on in the damped trial physics.
     The recorded pose is the one at the end of (B).
     """
     physics = physics or PhysicsConfig()
     config = config or SettleConfig()
     drop = drop if drop is not None else drop_pose(obj, config, seed)
-    rolling = _Sim(build_model(obj, settle_physics(physics, config)))
+    sim = _Sim(build_model(obj, settle_physics(physics, config)))
     trial = _Sim(build_model(obj, physics))
-    rolling.data.qpos[:7] = drop.qpos
+    sim.data.qpos[:7] = drop.qpos
     dt = physics.timestep
     rest_steps = int(np.ceil(config.rest_time / dt))
     confirm_steps = int(np.ceil(config.confirm_time / dt))
     max_steps = int(np.ceil(config.max_sim_time / dt))
+    damping_after = int(np.ceil(config.damping_after / dt))
     deadline = time.perf_counter() + config.max_wall_time
     start, steps, reason = time.perf_counter(), 0, "sim_time_limit"
+    damping_start: int | None = None  # the step at which damping began
+    failures = 0
+
+    def result(pose: ObjectPose, settled: bool, why: str) -> SettleResult:
+        return SettleResult(drop, pose, settled, why, steps * dt, steps, time.perf_counter() - start,
+                            None if damping_start is None else damping_start * dt, failures)
+
     while steps < max_steps:
-        n, reason = rolling.run_until_rest(config, rest_steps, max_steps - steps, deadline)
+        if damping_start is None and (steps >= damping_after or failures >= config.damping_after_failures):
+            damping_start = steps
+            damped = _Sim(trial.model)  # the trial physics, its own state
+            damped.take_state(sim)
+            sim = damped
+        if damping_start is None:
+            until = min(max_steps, damping_after)  # stop at the damping trigger
+            n, reason = sim.run_until_calm(config, rest_steps, until - steps, deadline)
+        else:
+            n, reason = sim.run_until_still(config, rest_steps, max_steps - steps, deadline, obj)
         steps += n
+        if reason == "interrupted":  # the damping trigger (or the limit): go on damped
+            reason = "sim_time_limit"
+            continue
         if reason != "settled" or steps + confirm_steps > max_steps:
             reason = "sim_time_limit" if reason == "settled" else reason
             break
-        before = ObjectPose(rolling.data.qpos[:3], rolling.data.qpos[3:7])
+        before = sim.pose()
         trial.data.qpos[:7] = before.qpos
         trial.data.qvel[:] = 0.0
         trial.step(confirm_steps)
         steps += confirm_steps
         after = trial.pose()
         if _still(before, after, config):
-            return SettleResult(drop, after, True, "settled", steps * dt, steps, time.perf_counter() - start)
-        rolling.data.qpos[:] = trial.data.qpos
-        rolling.data.qvel[:] = trial.data.qvel
+            return result(after, True, "settled")
+        failures += 1
+        sim.take_state(trial)
         reason = "sim_time_limit"
-    return SettleResult(drop, rolling.pose(), False, reason, steps * dt, steps, time.perf_counter() - start)
+    return result(sim.pose(), False, reason)
 
 
 def _still(a: ObjectPose, b: ObjectPose, config: SettleConfig) -> bool:
@@ -170,14 +229,22 @@ class _Sim:
     def pose(self) -> ObjectPose:
         return ObjectPose(self.data.qpos[:3].copy(), self.data.qpos[3:7].copy())
 
+    def take_state(self, other: _Sim) -> None:
+        """Continue from ``other``'s object position and velocity."""
+        self.data.qpos[:] = other.data.qpos
+        self.data.qvel[:] = other.data.qvel
+
     def step(self, n: int) -> None:
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
 
-    def run_until_rest(
+    def run_until_calm(
         self, config: SettleConfig, rest_steps: int, max_steps: int, deadline: float
     ) -> tuple[int, str]:
-        """Step until the velocity thresholds held ``rest_steps`` steps: (steps taken, reason)."""
+        """Step until the velocity thresholds held ``rest_steps`` steps: (steps taken, reason).
+
+        The reason is "settled", "wall_time_limit" or "interrupted" (``max_steps`` taken).
+        """
         m, d = self.model, self.data
         lin2, ang2 = config.linear_velocity**2, config.angular_velocity**2
         calm = 0
@@ -190,4 +257,36 @@ class _Sim:
                 return step, "settled"
             if step % WALL_CHECK_STEPS == 0 and time.perf_counter() > deadline:
                 return step, "wall_time_limit"
-        return max_steps, "sim_time_limit"
+        return max_steps, "interrupted"
+
+    def run_until_still(
+        self, config: SettleConfig, rest_steps: int, max_steps: int, deadline: float, obj: PreparedObject
+    ) -> tuple[int, str]:
+        """Step with kinetic damping until the object stayed within ``confirm_distance`` and
+        ``confirm_angle`` of one pose for ``rest_steps`` steps: (steps taken, reason as above)."""
+        m, d = self.model, self.data
+        mass, inertia = float(obj.mass), np.asarray(obj.inertia, dtype=float)  # object (= body) axes
+        reach2 = config.confirm_distance**2
+        cos_half = np.cos(config.confirm_angle / 2)  # |q · q_anchor| below this: turned too far
+        anchor, held, energy = d.qpos[:7].copy(), 0, np.inf
+        for step in range(1, max_steps + 1):
+            mujoco.mj_step(m, d)
+            v = d.qvel
+            w = v[3:6]  # angular velocity in the body frame
+            e = mass * (v[0] ** 2 + v[1] ** 2 + v[2] ** 2) + float(w @ inertia @ w)  # 2 × kinetic energy
+            if e < energy:  # past a peak of kinetic energy: take it all out
+                v[:] = 0.0
+                e = 0.0
+            energy = e
+            q = d.qpos
+            moved2 = (q[0] - anchor[0]) ** 2 + (q[1] - anchor[1]) ** 2 + (q[2] - anchor[2]) ** 2
+            dot = abs(q[3] * anchor[3] + q[4] * anchor[4] + q[5] * anchor[5] + q[6] * anchor[6])
+            if moved2 <= reach2 and dot >= cos_half:
+                held += 1
+                if held >= rest_steps:
+                    return step, "settled"
+            else:
+                anchor[:], held = q[:7], 0
+            if step % WALL_CHECK_STEPS == 0 and time.perf_counter() > deadline:
+                return step, "wall_time_limit"
+        return max_steps, "interrupted"

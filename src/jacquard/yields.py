@@ -1,0 +1,109 @@
+"""Scene yield and label counts of a generation run, beside real Jacquard's.
+
+A dataset is Jacquard-like when most scenes get labels (the paper: 54,485 labelled scenes from 11,619
+objects of up to 5 scenes each, so about 94%) and a labelled scene has about as many lines and
+positions as a real one. These figures come from the run's scene records (``manifest.jsonl``, or
+the outcomes of the run in memory), so every place that reports them (the run summary,
+``dataset.json``, ``jacquard stats``) computes them the same way.
+
+Objects are classified apart from scenes: ``labelled`` (at least one scene with grasps),
+``ungraspable_at_size`` (it loaded and settled, but no scene got a grasp at its drawn size) and
+``failed`` (a broken mesh or another error: no scene could be made at all).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+# Measured on the real Jacquard samples (../shared/jacquard-samples: 48 scenes of 10 objects) and
+# from the paper's totals; tests/test_stats_show.py recomputes the sample figures.
+REAL_JACQUARD: dict[str, Any] = {
+    "scene_yield": 0.94,
+    "lines_per_scene": {"q25": 52.5, "median": 106.0, "q75": 136.0},
+    "positions_per_scene": {"q25": 11.75, "median": 30.5, "q75": 38.25},
+    # jacquard.stats.object_size_cm, median over each object's scenes, sorted
+    "object_long_side_cm": [9.0, 10.1, 10.9, 13.5, 21.3, 27.4, 28.4, 39.5, 52.4, 60.1],
+    "object_short_side_cm": [3.9, 8.1, 8.9, 9.0, 9.1, 9.5, 12.4, 17.3, 21.3, 24.8],
+}
+LABELLED, UNGRASPABLE, FAILED = "labelled", "ungraspable_at_size", "failed"
+
+
+def quartiles(values: Iterable[float]) -> dict[str, float] | None:
+    """25th, 50th and 75th percentiles (None for no values)."""
+    v = np.asarray(list(values), dtype=float)
+    if not v.size:
+        return None
+    q25, q50, q75 = np.percentile(v, [25, 50, 75])
+    return {"q25": float(q25), "median": float(q50), "q75": float(q75)}
+
+
+def spread(values: Iterable[float]) -> dict[str, float] | None:
+    """Minimum, deciles and maximum (None for no values): a size distribution in one line."""
+    v = np.asarray(list(values), dtype=float)
+    if not v.size:
+        return None
+    return {f"p{p}": float(np.percentile(v, p)) for p in range(0, 101, 10)}
+
+
+def object_status(statuses: Iterable[str]) -> str:
+    """An object's class from its scenes' statuses (see the module docstring)."""
+    seen = set(statuses)
+    if "ok" in seen:
+        return LABELLED
+    if seen and seen <= {"failed"}:
+        return FAILED
+    return UNGRASPABLE
+
+
+def yield_figures(records: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Yield, lines and positions per labelled scene, objects by class, from scene records.
+
+    A record has at least ``object`` and ``status`` (``ok``, ``no_grasps`` or ``failed``), and
+    ``grasps`` / ``positions`` for labelled scenes: a manifest line or a ``SceneOutcome`` as a dict.
+    """
+    records = list(records)
+    labelled = [r for r in records if r["status"] == "ok"]
+    by_object: dict[str, list[str]] = {}
+    for r in records:
+        by_object.setdefault(r["object"], []).append(r["status"])
+    classes = Counter(object_status(s) for s in by_object.values())
+    ungraspable = sorted(o for o, s in by_object.items() if object_status(s) == UNGRASPABLE)
+    sizes = {r["object"]: r["size"] for r in records if r.get("size", {}).get("longest_side_m")}
+    return {
+        "scenes_attempted": len(records),
+        "scenes_labelled": len(labelled),
+        "scene_yield": len(labelled) / len(records) if records else None,
+        "scenes_by_status": dict(sorted(Counter(r["status"] for r in records).items())),
+        "lines_per_labelled_scene": quartiles(r.get("grasps", 0) for r in labelled),
+        "positions_per_labelled_scene": quartiles(r.get("positions", 0) for r in labelled),
+        "objects_by_class": {c: classes.get(c, 0) for c in (LABELLED, UNGRASPABLE, FAILED)},
+        "ungraspable_at_size": ungraspable,
+        "drawn_longest_side_cm": spread(100 * s["longest_side_m"] for s in sizes.values()),
+        "objects_redrawn": sum(1 for s in sizes.values() if s.get("redraws")),
+        "size_redraws": sum(s.get("redraws", 0) for s in sizes.values()),
+    }
+
+
+def comparison_rows(figures: Mapping[str, Any]) -> list[tuple[str, str, str]]:
+    """(figure, ours, real Jacquard) rows for a summary table."""
+
+    def q(d: Mapping[str, float] | None) -> str:
+        return "-" if not d else f"{d['median']:.1f} ({d['q25']:.0f}–{d['q75']:.0f})"
+
+    y = figures.get("scene_yield")
+    classes = figures.get("objects_by_class", {})
+    return [
+        ("scene yield (labelled / attempted)",
+         "-" if y is None else f"{y:.0%} ({figures['scenes_labelled']}/{figures['scenes_attempted']})",
+         f"≈{REAL_JACQUARD['scene_yield']:.0%}"),
+        ("lines per labelled scene, median (q25–q75)", q(figures.get("lines_per_labelled_scene")),
+         q(REAL_JACQUARD["lines_per_scene"])),
+        ("positions per labelled scene, median (q25–q75)", q(figures.get("positions_per_labelled_scene")),
+         q(REAL_JACQUARD["positions_per_scene"])),
+        ("objects: labelled / ungraspable at size / failed",
+         f"{classes.get(LABELLED, 0)} / {classes.get(UNGRASPABLE, 0)} / {classes.get(FAILED, 0)}", "-"),
+    ]
