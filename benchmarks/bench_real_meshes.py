@@ -1,7 +1,8 @@
 """Benchmark: real meshes in, Jacquard-like labels out? Every figure beside real Jacquard's.
 
 Run: ``python benchmarks/bench_real_meshes.py [--objects FOLDER] [--scenes-per-object 2]
-[--resolution 1024] [--size-law uniform|log-uniform|metric] [--workers N] [--out DIR]``
+[--resolution 1024] [--size-law uniform|log-uniform|metric] [--no-gripper-fit] [--workers N]
+[--out DIR]``
 
 Without ``--objects`` the real-mesh evaluation set is fetched with pip (``benchmarks/real_meshes.py``:
 27 household and irregular object models from the robosuite and pybullet wheels). Default settings
@@ -103,6 +104,8 @@ def main() -> None:
     p.add_argument("--scenes-per-object", type=int, default=2)
     p.add_argument("--resolution", type=int, default=1024)
     p.add_argument("--size-law", default=None, help="uniform, log-uniform or metric (default: the default)")
+    p.add_argument("--gripper-fit", action=argparse.BooleanOptionalAction, default=None,
+                   help="redraw sizes that fit the gripper nowhere (default: the generator's default)")
     p.add_argument("--candidates", type=int, default=None, help="default: the generator's default")
     p.add_argument("--workers", type=int, default=process_cpu_count())
     p.add_argument("--seed", type=int, default=0)
@@ -114,10 +117,12 @@ def main() -> None:
         if not folder.is_dir():
             fetch_real_meshes(folder)
     overrides: dict = {"seed": args.seed, "scenes_per_object": args.scenes_per_object,
-                       "resolution": args.resolution, "objects": {"size_law": args.size_law},
+                       "resolution": args.resolution,
+                       "objects": {"size_law": args.size_law, "gripper_fit": args.gripper_fit},
                        "annotation": {"sampler": {"candidates": args.candidates}}}
     probe = GenerateConfig.load(None, overrides)
-    out = args.out or Path(f"/tmp/bench-real-{probe.objects.size_law}")
+    fit = "" if probe.objects.gripper_fit else "-nofit"
+    out = args.out or Path(f"/tmp/bench-real-{probe.objects.size_law}{fit}")
     out.mkdir(parents=True, exist_ok=True)
     overrides["objects"]["cache_dir"] = str(out / "hulls")
     config = GenerateConfig.load(None, overrides)

@@ -135,8 +135,13 @@ def test_contact_width_writes_a_cups_wall_not_the_cup():
         if wall[round(g.y), round(g.x)]]
     assert len(on_wall) > 50
     assert np.median([g.opening for g in on_wall]) == pytest.approx(1.5 * 7, abs=2.0)
-    across = sample_candidates(cam, depth, mask, cfg, np.random.default_rng(0))  # the mask run
+    across = sample_candidates(cam, depth, mask, cfg.model_copy(
+        update={"opening": OpeningLaw(width="mask")}), np.random.default_rng(0))  # the mask run
     assert np.median([g.opening for g in across]) > 3 * 1.5 * 7
+    # By default the 19 cm cup's mask run, wider than the gripper opens, gives way to the wall.
+    default = [g for g in sample_candidates(cam, depth, mask, cfg, np.random.default_rng(0))
+               if wall[round(g.y), round(g.x)]]
+    assert np.median([g.opening for g in default]) == pytest.approx(1.5 * 7, abs=2.0)
 
 
 # --- simulation of openings wider than the gripper ------------------------------------------------

@@ -13,11 +13,35 @@ import numpy as np
 from jacquard.errors import DataError
 
 
+def _process_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+FILE_MODE = 0o666 & ~_process_umask()  # what open() would give: 0644 under the usual umask 022
+
+
+def fsync_directory(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (where the system allows opening a directory)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
-    A killed process leaves at worst a hidden ``.tmp`` file, never a half-written ``path``.
+    A killed process leaves at worst a hidden ``.tmp`` file, never a half-written ``path``. The file
+    is synced before the rename and its folder after it, so a finished file survives a power loss,
+    and it gets the mode a plain ``open`` would give (``mkstemp`` makes 0600 files that nobody else
+    on a shared folder could read).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -26,7 +50,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        with open(tmp_path, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp_path, FILE_MODE)
         os.replace(tmp_path, path)
+        fsync_directory(path.parent)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()

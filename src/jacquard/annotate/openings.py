@@ -180,10 +180,12 @@ class OpeningLaw(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    width: Literal["mask", "contact"] = Field(
-        "mask", description="mask: the mask run along the closing line (what opening_figures "
-        "measures); contact: only the mask pixels standing at least as high as the fingertips (the "
-        "centre's height less contact_depth_m), what the jaws close on: a cup's wall rather than the cup")
+    width: Literal["mask-or-contact", "mask", "contact"] = Field(
+        "mask-or-contact", description="mask: the mask run along the closing line (what "
+        "opening_figures measures); contact: only the mask pixels standing at least as high as the "
+        "fingertips (the centre's height less contact_depth_m), what the jaws close on: a cup's wall "
+        "rather than the cup; mask-or-contact: the mask run, or the contact width where the mask run "
+        "is wider than the gripper opens (real Jacquard writes 0.24 × such runs, not 1.5 ×)")
     contact_depth_m: float = Field(
         0.02, ge=0, description="contact width: fingertips this far below the centre's surface "
         "(TrialConfig.grasp_depth)")

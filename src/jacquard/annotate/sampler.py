@@ -207,20 +207,27 @@ def _closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: 
     """Closing widths (px) of candidates as :func:`_grasps` will write them (NaN off the object).
 
     A centre in a gap counts when the object resumes on both sides within half the gripper's
-    opening: the jaws can straddle it.
+    opening: the jaws can straddle it. With the ``mask-or-contact`` width, a mask run wider than
+    the gripper opens (the line runs along a wide silhouette while the jaws close on a thin part
+    standing out of it) is replaced by the contact width.
     """
     centre = np.clip(centre, 0, [camera.width - 1, camera.height - 1])
-    reach = config.max_opening_m / 2.0 * _px_per_m(camera, depth, centre)
+    ppm = _px_per_m(camera, depth, centre)
+    reach = np.nan_to_num(config.max_opening_m / 2.0 * ppm, nan=0.0)
     law = config.opening
-    height = floor = None
+    angle = (theta + 90.0) % 180.0 - 90.0
+    mask_width = closing_widths(mask, centre, angle, gap_reach=reach).width_px
+    if law.width == "mask":
+        return mask_width
+    height = height_field(camera, depth)
+    u = np.rint(centre[:, 0]).astype(int)
+    v = np.rint(centre[:, 1]).astype(int)
+    contact = closing_widths(mask, centre, angle, gap_reach=reach, height=height,
+                             min_height=height[v, u] - law.contact_depth_m).width_px
     if law.width == "contact":
-        height = height_field(camera, depth)
-        u = np.rint(centre[:, 0]).astype(int)
-        v = np.rint(centre[:, 1]).astype(int)
-        floor = height[v, u] - law.contact_depth_m
-    return closing_widths(mask, centre, (theta + 90.0) % 180.0 - 90.0,
-                          gap_reach=np.nan_to_num(reach, nan=0.0), height=height,
-                          min_height=floor).width_px
+        return contact
+    too_wide = mask_width > config.max_opening_m * ppm
+    return np.where(too_wide & np.isfinite(contact), contact, mask_width)
 
 
 def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config: SamplerConfig,

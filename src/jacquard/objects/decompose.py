@@ -57,6 +57,7 @@ import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 
+from jacquard.io import atomic_path
 from jacquard.objects.mesh import ObjectError
 
 log = logging.getLogger(__name__)
@@ -513,16 +514,9 @@ def _write_timeout(entry: Path, limit: float) -> None:
 
 
 def _atomic(path: Path, write: object) -> None:
-    """Write atomically: a temporary file in the same folder, then a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)  # type: ignore[operator]
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write atomically (:func:`jacquard.io.atomic_path`): a temporary file, then a rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)  # type: ignore[operator]
 
 
 # --- how well hulls cover a mesh (benchmarks, docs/decomposition.md) -------------------------------

@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 class ObjectError(JacquardError):
-    """An object that cannot be used: unreadable or degenerate mesh, or a decomposition past its limit."""
+    """An object that cannot be used: an unreadable or degenerate mesh, or one that cannot be sized."""
 
     def __init__(self, path: str | Path, reason: str) -> None:
         self.path = str(path)
