@@ -177,5 +177,5 @@ def test_config_file_and_overrides(tmp_path):
 
 def test_derive_seed_is_stable():
     assert derive_seed(0, "a", 1) == derive_seed(0, "a", 1)
-    assert derive_seed(0, "a", 1) != derive_seed(0, "a", 2) != derive_seed(1, "a", 1)
+    assert len({derive_seed(0, "a", 1), derive_seed(0, "a", 2), derive_seed(1, "a", 1)}) == 3
     assert derive_seed(3, "builtin-0000-box", 0, "settle") == 2418055993053915405

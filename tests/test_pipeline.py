@@ -45,11 +45,17 @@ def cli(*args: str, **kw) -> subprocess.CompletedProcess:
                           env=env, **kw)
 
 
+def expected_exit(root: Path) -> int:
+    """The exit code a generation of ``root`` must end with: 0 if every scene got grasps, else 2."""
+    statuses = {r["status"] for r in read_manifest(root).values()}
+    return 0 if statuses == {"ok"} else 2
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ref") / "data"
     r = cli("generate", *ARGS, "--out", str(out))
-    assert r.returncode in (0, 2), r.stdout + r.stderr
+    assert r.returncode == expected_exit(out) and read_manifest(out), r.stdout + r.stderr
     return out
 
 
@@ -75,7 +81,7 @@ def test_reference_has_scenes_manifest_and_card(reference):
 def test_same_dataset_with_two_workers(reference, tmp_path):
     out = tmp_path / "w2"
     r = cli("generate", *ARGS, "--out", str(out), "--workers", "2")
-    assert r.returncode in (0, 2), r.stderr
+    assert r.returncode == expected_exit(reference), r.stderr
     assert scene_files(out) == scene_files(reference)
 
 
@@ -83,7 +89,7 @@ def test_same_dataset_from_two_shards(reference, tmp_path):
     out = tmp_path / "shards"
     for shard in ("0/2", "1/2"):
         r = cli("generate", *ARGS, "--out", str(out), "--shard", shard)
-        assert r.returncode in (0, 2), r.stderr
+        assert r.returncode in {0, 2}, r.stderr  # a shard's own scenes decide its code
     assert scene_files(out) == scene_files(reference)
     assert len(read_manifest(out)) == 6
 
@@ -93,7 +99,7 @@ def test_same_dataset_on_ray(reference, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"
     r = cli("generate", *ARGS, "--out", str(out), "--executor", "ray", "--workers", "2")
-    assert r.returncode in (0, 2), r.stdout + r.stderr
+    assert r.returncode == expected_exit(reference), r.stdout + r.stderr
     assert scene_files(out) == scene_files(reference)
 
 
@@ -124,16 +130,17 @@ def test_half_written_scene_is_invisible_and_redone(reference, tmp_path):
     assert scene_files(out) == scene_files(reference)
 
 
-def _kill_when(proc: subprocess.Popen, manifest: Path, records: int, timeout: float = 120) -> None:
+def _kill_when(proc: subprocess.Popen, manifest: Path, records: int, timeout: float = 120) -> int:
+    """SIGKILL the run once the manifest holds ``records`` lines; the lines it held then."""
     t0 = time.time()
     while time.time() - t0 < timeout:
         if manifest.is_file() and manifest.read_text().count("\n") >= records:
             break
-        if proc.poll() is not None:
-            return
+        assert proc.poll() is None, "the run ended before it could be killed"
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    assert proc.wait() == -signal.SIGKILL
+    return manifest.read_text().count("\n") if manifest.is_file() else 0
 
 
 def test_sigkill_twice_then_resume_equals_uninterrupted(reference, tmp_path):
@@ -142,9 +149,9 @@ def test_sigkill_twice_then_resume_equals_uninterrupted(reference, tmp_path):
     for records in (1, 3):
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
-        _kill_when(proc, out / "manifest.jsonl", records)
+        assert _kill_when(proc, out / "manifest.jsonl", records) < 6  # killed with work left
     r = cli("generate", *ARGS, "--out", str(out))
-    assert r.returncode in (0, 2), r.stderr
+    assert r.returncode == expected_exit(reference), r.stderr
     assert scene_files(out) == scene_files(reference)
     assert len(JacquardDataset(out)) == len(JacquardDataset(reference))
 

@@ -338,5 +338,5 @@ def test_results_are_bit_identical_across_processes():
         for _ in range(2)
     ]
     assert runs[0] == runs[1]
-    assert hashlib.sha256(runs[0].encode()).hexdigest()  # non-empty output
-    assert runs[0].split()[0] in {o.value for o in Outcome}
+    reason, digest = runs[0].split()
+    assert reason in {o.value for o in Outcome} and len(digest) == 64
