@@ -64,9 +64,9 @@ def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     """Per-scene figures; depth-based ones only when the scene has the files."""
     grasps = scene.grasps if scene.has("grasps") else []
     groups = scene.grasp_groups if grasps else []
-    out: dict = {"grasps": len(grasps), "positions": len(groups), "jaws_cm": [], "openings_px": [],
-                 "openings_cm": [], "variants": [len(g.jaws) for g in groups]}
-    out["openings_px"] = [g.opening for g in groups]
+    out: dict = {"object": scene.obj_id, "grasps": len(grasps), "positions": len(groups), "jaws_cm": [],
+                 "openings_px": [g.opening for g in groups], "openings_cm": [],
+                 "variants": [len(g.jaws) for g in groups]}
     if scene.has("perfect_depth"):
         depth = scene.perfect_depth
         out["perfect_depth_range"] = (float(depth.min()), float(depth.max()))
@@ -114,9 +114,10 @@ def dataset_stats(root: str | Path) -> dict:
     )
     positions = [s["positions"] for s in per_scene]
     sizes: dict[str, list[tuple[float, float]]] = {}
-    for scene, st in zip(ds.scenes(), per_scene, strict=True):
+    for st in per_scene:
         if "object_size_cm" in st:
-            sizes.setdefault(scene.obj_id, []).append(st["object_size_cm"])
+            sizes.setdefault(st["object"], []).append(st["object_size_cm"])
+    records = list(read_manifest(root).values())
     invalid = [s["stereo_invalid_fraction"] for s in per_scene if "stereo_invalid_fraction" in s]
     return {
         "root": str(root),
@@ -134,9 +135,9 @@ def dataset_stats(root: str | Path) -> dict:
         "stereo_invalid_fraction_mean": float(np.mean(invalid)) if invalid else None,
         "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
         "object_size_cm": object_sizes(sizes),
-        "yield": yield_figures(read_manifest(root).values()) if read_manifest(root) else None,
+        "yield": yield_figures(records) if records else None,
         "reference": REAL_JACQUARD,
-        "manifest": manifest_summary(root),
+        "manifest": manifest_summary(records),
         "card": card_summary(root),
     }
 
@@ -153,9 +154,9 @@ def object_sizes(sizes: dict[str, list[tuple[float, float]]]) -> dict | None:
             "short_side_median": float(np.median(short_side))}
 
 
-def manifest_summary(root: Path) -> dict | None:
-    """Generation records, when the dataset is ours: scenes by status, mean seconds per stage."""
-    records = list(read_manifest(root).values())
+def manifest_summary(records: list[dict]) -> dict | None:
+    """Generation records (``manifest.jsonl``), when the dataset is ours: scenes by status, mean
+    seconds per stage."""
     if not records:
         return None
     by_status = Counter(r["status"] for r in records)

@@ -173,8 +173,7 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
         if len(ray):
             distance = np.linalg.norm(where - origins[ray], axis=1) + eps
             np.minimum.at(hits, ray, distance)
-    finite = hits[np.isfinite(hits)]
-    if not len(finite):  # nothing opposite anywhere: a sheet; as wide as the object is long
+    if not np.isfinite(hits).any():  # nothing opposite anywhere: a sheet; as wide as it is long
         return scale
     return float(np.quantile(np.where(np.isfinite(hits), hits, scale), quantile))
 

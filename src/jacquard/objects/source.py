@@ -234,13 +234,14 @@ def prepare_object(
       it is only centred, never scaled (``scale == 1``), and always fits the gripper somewhere.
       The same ``(ref, longest_side)`` rebuilds the identical geometry and hull hash.
     * Any other mesh is loaded and brought to a size-free canonical frame (bounding box centred,
-      longest side 1) where it is decomposed (so the hull cache serves every size); the size is
-      drawn next, since the gripper-fit check needs the hulls' widths; then it is scaled.
+      longest side 1) where it is decomposed (so the hull cache serves every size) and its
+      :func:`~jacquard.objects.normalize.graspable_width` is measured for the gripper-fit check; the
+      size is drawn next, then the mesh and hulls are scaled to it.
 
     The result's frame has its origin at the centre of mass and the source's axes (ShapeNet models
     already upright); ``scale`` and ``extra["translation"]`` map the source mesh as loaded (for a
     built-in: as built at this size) to it: ``p = scale * p_source + translation``.
-    ``extra["size"]`` records how the size was drawn (law, redraws, part width).
+    ``extra["size"]`` records how the size was drawn (law, redraws, whether it fits the gripper).
     """
     config = config or ObjectConfig()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)

@@ -22,17 +22,15 @@ CARD_SCHEMA = "jacquard.dataset"
 def card_counts(root: Path) -> dict:
     """Counts and yield over every manifest record in ``root`` (all shards that wrote there)."""
     records = list(read_manifest(root).values())
-    by_status: dict[str, int] = {}
-    for r in records:
-        by_status[r["status"]] = by_status.get(r["status"], 0) + 1
     ok = [r for r in records if r["status"] == "ok"]
+    figures = yield_figures(records)
     return {
         "objects": len({r["object"] for r in ok}),
         "scenes": len(ok),
         "grasps": sum(r.get("grasps", 0) for r in ok),
         "positions": sum(r.get("positions", 0) for r in ok),
-        "scenes_by_status": dict(sorted(by_status.items())),
-        "yield": yield_figures(records),
+        "scenes_by_status": figures["scenes_by_status"],
+        "yield": figures,
     }
 
 
