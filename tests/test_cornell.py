@@ -68,7 +68,7 @@ def test_first_edge_down_right_is_plus_45():
 def test_second_edge_option():
     g = rectangle_to_grasp(np.array([[0, 0], [10, 0], [10, 5], [0, 5]]), closing_edge="second")
     assert g.as_tuple() == pytest.approx((5.0, 2.5, 90.0, 5.0, 10.0))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="closing_edge must be"):
         rectangle_to_grasp(np.zeros((4, 2)), closing_edge="third")  # type: ignore[arg-type]
 
 
@@ -197,7 +197,7 @@ def test_duplicate_index_last_point_wins(tmp_path):
 
 
 def test_inpaint_depth_needs_a_valid_pixel():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no valid pixel"):
         inpaint_depth(np.zeros((4, 4)))
     d = np.ones((4, 4))
     assert np.array_equal(inpaint_depth(d), d)

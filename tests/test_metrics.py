@@ -102,11 +102,11 @@ def test_match_returns_best_truth():
 
 
 def test_thresholds_are_validated():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="iou_threshold must be in"):
         is_correct(BOX, [BOX], iou_threshold=1.5)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="k must be >= 1"):
         top_k_accuracy([[BOX]], [[BOX]], k=0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="1 prediction lists for 0 truth lists"):
         top_k_accuracy([[BOX]], [], k=1)
 
 

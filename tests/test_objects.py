@@ -385,11 +385,11 @@ def test_scale_and_translation_map_source_to_object() -> None:
 
 
 def test_config_validation() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="size_range_m must satisfy"):
         ObjectConfig(size_range_m=(0.5, 0.1))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="mass_law needs two different sizes"):
         ObjectConfig(mass_law=((0.1, 0.1), (0.1, 0.2)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"unknown_field\s+Extra inputs are not permitted"):
         ObjectConfig(unknown_field=1)
 
 

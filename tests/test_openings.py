@@ -101,7 +101,7 @@ def test_law_quantiles_are_those_tabulated():
     assert d.written(w, d.draw_ratios(np.random.default_rng(0), 4), 1024).tolist() == [15.0, 15.0, 150.0,
                                                                                         450.0]
     assert d.written(np.array([10.3]), np.array([1.5]), 512).tolist() == [15.75]  # 0.75-px steps
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="ratio_quantiles: at least two positive"):
         OpeningLaw(ratio_quantiles=(1.5, 1.2))
 
 

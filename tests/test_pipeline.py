@@ -45,10 +45,14 @@ def cli(*args: str, **kw) -> subprocess.CompletedProcess:
                           env=env, **kw)
 
 
-def expected_exit(root: Path) -> int:
-    """The exit code a generation of ``root`` must end with: 0 if every scene got grasps, else 2."""
-    statuses = {r["status"] for r in read_manifest(root).values()}
-    return 0 if statuses == {"ok"} else 2
+def expected_exit(root: Path, shard: tuple[int, int] = (0, 1)) -> int:
+    """The exit code a generation of ``root`` (or of one ``shard`` of it) must end with, from its
+    manifest: 0 if every scene of the shard's objects got grasps, 2 if some did, 1 if none did."""
+    i, n = shard
+    statuses = [r["status"] for r in read_manifest(root).values() if shard_of(r["object"], n) == i]
+    if all(s == "ok" for s in statuses):
+        return 0
+    return 2 if "ok" in statuses else 1
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +70,7 @@ def test_reference_has_scenes_manifest_and_card(reference):
     assert len(records) == 6
     assert {r["status"] for r in records.values()} <= {"ok", "no_grasps"}
     ok = [r for r in records.values() if r["status"] == "ok"]
+    assert ok
     assert all(set(r["seconds"]) >= {"settle", "raycast", "annotate", "write"} for r in ok)
     card = read_card(reference)
     assert card["counts"]["scenes"] == len(ok) == len(JacquardDataset(reference))
@@ -85,11 +90,12 @@ def test_same_dataset_with_two_workers(reference, tmp_path):
     assert scene_files(out) == scene_files(reference)
 
 
-def test_same_dataset_from_two_shards(reference, tmp_path):
+def test_same_dataset_from_three_shards(reference, tmp_path):
     out = tmp_path / "shards"
-    for shard in ("0/2", "1/2"):
+    assert len({shard_of(r["object"], 3) for r in read_manifest(reference).values()}) > 1  # a real split
+    for shard in ("0/3", "1/3", "2/3"):
         r = cli("generate", *ARGS, "--out", str(out), "--shard", shard)
-        assert r.returncode in {0, 2}, r.stderr  # a shard's own scenes decide its code
+        assert r.returncode == expected_exit(reference, parse_shard(shard)), r.stderr  # its own scenes
     assert scene_files(out) == scene_files(reference)
     assert len(read_manifest(out)) == 6
 
@@ -167,7 +173,7 @@ def test_shards_split_objects_deterministically():
         assert all(shard_of(o, 3) == jobs.index(part) for o in objs)
     assert parse_shard("1/4") == (1, 4)
     for bad in ("4/4", "a/b", "1"):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match=f"shard.*{bad!r}"):
             parse_shard(bad)
 
 

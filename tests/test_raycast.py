@@ -136,5 +136,5 @@ def test_any_resolution_and_hidden_or_absent_objects() -> None:
 
 
 def test_bad_pose() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="pose must be a 4×4 matrix"):
         pose_matrix(np.eye(3))

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import subprocess
 import sys
@@ -337,6 +339,8 @@ def test_results_are_bit_identical_across_processes():
         ).stdout
         for _ in range(2)
     ]
-    assert runs[0] == runs[1]
-    reason, digest = runs[0].split()
-    assert reason in {o.value for o in Outcome} and len(digest) == 64
+    here = io.StringIO()
+    with contextlib.redirect_stdout(here):
+        exec(_PROCESS_SCRIPT, {})
+    assert runs[0] == runs[1] == here.getvalue()  # and the same as in this process
+    assert runs[0].split()[0] == Outcome.SUCCESS.value

@@ -194,7 +194,7 @@ def test_fill_holes_fills_cracks_not_steps():
 def test_disparity_range_covers_the_depths():
     lo, n = disparity_range(150.0, (0.6, 1.6), margin_px=2)
     assert n % 16 == 0 and lo <= 150.0 / 1.6 - 2 and lo + n >= 150.0 / 0.6 + 2
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="depth range must satisfy"):
         disparity_range(150.0, (1.6, 0.6))
 
 
@@ -268,5 +268,5 @@ def test_render_stereo_depth_raycast_and_custom_renderer(near_camera):
 
     assert np.array_equal(render_stereo_depth(record, obj, NEAR, renderer), depth)
     assert calls == ["0_box"]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="renderer must be 'raycast' or a callable"):
         render_stereo_depth(record, obj, NEAR, "cycles")

@@ -1,4 +1,4 @@
-"""Tiny analytic objects (box, cylinder, L) for the simulator's tests and benchmarks.
+"""Tiny analytic objects (box, cylinder, L, bench, ring) for the simulator's tests and benchmarks.
 
 They are exact ``PreparedObject``s (hulls, mass, inertia about the com, origin at the com) built without
 the object pipeline, so the simulator can be tested and benchmarked on its own. Density defaults to
@@ -12,6 +12,7 @@ import hashlib
 import numpy as np
 
 from jacquard.objects.types import PreparedObject
+from jacquard.sim.settle import ObjectPose
 
 DENSITY = 500.0  # kg/m³
 
@@ -62,6 +63,24 @@ def cylinder(radius: float, height: float, segments: int = 32, density: float = 
     return _make(f"cylinder_{radius:g}x{height:g}", [hull], mass, np.diag([ixx, ixx, mass * radius**2 / 2]))
 
 
+def boxes(name: str, parts: list[tuple[tuple[float, float, float], tuple[float, float, float]]],
+          density: float = DENSITY) -> PreparedObject:
+    """A rigid union of boxes, each ``(size, centre)`` in m, one hull per box, recentred on the joint com.
+
+    The boxes should not overlap (the mass of an overlap would count twice).
+    """
+    sizes = [np.asarray(s, dtype=float) for s, _ in parts]
+    centers = [np.asarray(c, dtype=float) for _, c in parts]
+    masses = [density * float(np.prod(s)) for s in sizes]
+    com = sum(m * c for m, c in zip(masses, centers, strict=True)) / sum(masses)
+    inertia = np.zeros((3, 3))
+    for m, s, c in zip(masses, sizes, centers, strict=True):
+        d = c - com
+        inertia += _box_inertia(m, s) + m * (d @ d * np.eye(3) - np.outer(d, d))
+    hulls = [_box_corners(s, c - com) for s, c in zip(sizes, centers, strict=True)]
+    return _make(name, hulls, sum(masses), inertia)
+
+
 def l_shape(
     long: float = 0.12,
     short: float = 0.08,
@@ -70,13 +89,48 @@ def l_shape(
     density: float = DENSITY,
 ) -> PreparedObject:
     """Two boxes in an L (legs ``long`` along x and ``short`` along y), recentred on the joint com."""
-    sizes = [np.array([long, width, thick]), np.array([width, short - width, thick])]
-    centers = [np.array([long / 2, width / 2, 0.0]), np.array([width / 2, width + (short - width) / 2, 0.0])]
-    masses = [density * float(np.prod(s)) for s in sizes]
-    com = sum(m * c for m, c in zip(masses, centers, strict=True)) / sum(masses)
-    inertia = np.zeros((3, 3))
-    for m, s, c in zip(masses, sizes, centers, strict=True):
-        d = c - com
-        inertia += _box_inertia(m, s) + m * (d @ d * np.eye(3) - np.outer(d, d))
-    hulls = [_box_corners(s, c - com) for s, c in zip(sizes, centers, strict=True)]
-    return _make(f"l_{long:g}x{short:g}", hulls, sum(masses), inertia)
+    parts = [
+        ((long, width, thick), (long / 2, width / 2, 0.0)),
+        ((width, short - width, thick), (width / 2, width + (short - width) / 2, 0.0)),
+    ]
+    return boxes(f"l_{long:g}x{short:g}", parts, density)
+
+
+def bench(
+    length: float = 0.20,
+    depth: float = 0.04,
+    seat: float = 0.015,
+    height: float = 0.08,
+    leg: float = 0.01,
+    density: float = DENSITY,
+) -> PreparedObject:
+    """A bench: a seat ``length`` (x) × ``depth`` (y) × ``seat`` (z) on two legs at its ends, ``height``
+    from the plane to the seat's underside; a finger fits under the seat (a shelf to pinch from below).
+
+    """
+    x = (length - leg) / 2
+    parts = [
+        ((length, depth, seat), (0.0, 0.0, height + seat / 2)),
+        ((leg, depth, height), (-x, 0.0, height / 2)),
+        ((leg, depth, height), (x, 0.0, height / 2)),
+    ]
+    return boxes(f"bench_{length:g}x{height:g}", parts, density)
+
+
+def ring(
+    hole: tuple[float, float] = (0.02, 0.04),
+    wall: float = 0.01,
+    height: float = 0.03,
+    density: float = DENSITY,
+) -> PreparedObject:
+    """Four walls ``wall`` thick and ``height`` tall around a rectangular ``hole`` (x, y), centred on it."""
+    hx, hy = hole
+    x, y = hx / 2 + wall / 2, hy / 2 + wall / 2
+    side, end = (wall, hy + 2 * wall, height), (hx, wall, height)
+    parts = [(side, (-x, 0.0, 0.0)), (side, (x, 0.0, 0.0)), (end, (0.0, -y, 0.0)), (end, (0.0, y, 0.0))]
+    return boxes(f"ring_{hx:g}x{hy:g}", parts, density)
+
+
+def on_plane(obj: PreparedObject) -> ObjectPose:
+    """The object unrotated, its lowest hull point on the plane (at rest for a flat-bottomed object)."""
+    return ObjectPose([0.0, 0.0, -min(float(h[:, 2].min()) for h in obj.hulls)], [1.0, 0.0, 0.0, 0.0])
