@@ -132,7 +132,8 @@ def generate(
     executor: str = typer.Option("local", "--executor", help="local (process pool) or ray."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
     shard: str | None = typer.Option(None, "--shard", help="i/N: this run does a deterministic 1/N."),
-    retry_failed: bool = typer.Option(False, "--retry-failed", help="Redo scenes recorded as failed."),
+    retry_failed: bool = typer.Option(False, "--retry-failed",
+                                      help="Redo scenes recorded as failed or crashed."),
     size_law: str | None = typer.Option(
         None, "--size-law", help="log-uniform (default, closest to real Jacquard), uniform (the paper's "
         "words) or metric (the mesh's own size, clamped to the range)."),
@@ -144,13 +145,15 @@ def generate(
 ) -> None:
     """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files.
 
-    Re-running the same command resumes: finished scenes are skipped.
+    Re-running the same command resumes: finished scenes are skipped. A bug in the code stops the run
+    with its traceback (exit code 3); a worker that dies costs only its scene (``crashed``).
     """
     from jacquard.generate import GenerateConfig
     from jacquard.generate import generate as run
     from jacquard.pipeline.executors import default_workers
+    from jacquard.pipeline.failures import EXIT_BUG, RunStopped
     from jacquard.pipeline.jobs import parse_shard
-    from jacquard.progress import generation_progress, print_generation_summary
+    from jacquard.progress import generation_progress, print_generation_summary, print_run_stopped
 
     try:
         parse_shard(shard)
@@ -165,9 +168,15 @@ def generate(
         "objects": {"size_law": size_law, "unit": unit, "gripper_fit": gripper_fit},
         "render": {"enabled": False if no_render else None},
     })
-    with generation_progress(console) as (on_plan, on_scene):
-        summary = run(objects, out, config, on_scene, workers=workers or default_workers(), executor=executor,
-                      ray_address=ray_address, shard=shard, retry_failed=retry_failed, on_plan=on_plan)
+    try:
+        with generation_progress(console) as (on_plan, on_scene):
+            summary = run(objects, out, config, on_scene, workers=workers or default_workers(),
+                          executor=executor, ray_address=ray_address, shard=shard, retry_failed=retry_failed,
+                          on_plan=on_plan)
+    except RunStopped as stop:
+        print_generation_summary(console, stop.summary, out)
+        print_run_stopped(err_console, stop)
+        raise typer.Exit(EXIT_BUG) from None
     print_generation_summary(console, summary, out)
     if summary.failed:
         raise typer.Exit(2 if summary.ok else 1)

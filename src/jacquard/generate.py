@@ -111,7 +111,7 @@ def derive_seed(seed: int, *parts: object) -> int:
 class SceneOutcome:
     object: str
     k: int
-    status: str  # "ok", "no_grasps" or "failed"
+    status: str  # "ok", "no_grasps", or a failure: "failed", "bug", "crashed" (pipeline.failures)
     grasps: int = 0
     positions: int = 0
     seconds: dict[str, float] = field(default_factory=dict)  # wall seconds per stage
@@ -120,6 +120,8 @@ class SceneOutcome:
     skipped: bool = False  # finished by an earlier run (resume)
     cpu_seconds: float = 0.0  # CPU time of the worker process on this scene, all threads
     size: dict = field(default_factory=dict)  # how the object's size was drawn (objects.normalize)
+    traceback: str | None = None  # a "bug": where it was raised
+    crashes: int = 0  # a "crashed" scene: how many runs its worker died in (resume retries once)
 
 
 @dataclass

@@ -9,6 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -20,6 +21,7 @@ from rich.progress import (
 from rich.table import Table
 
 from jacquard.generate import GenerateSummary, SceneOutcome
+from jacquard.pipeline.failures import BUG, CRASHED, MAX_CRASHES, RunStopped
 from jacquard.yields import comparison_rows, yield_figures
 
 
@@ -45,8 +47,11 @@ def generation_progress(console: Console) -> Iterator[tuple[Callable[[int, int],
         def on_scene(o: SceneOutcome) -> None:
             counts[o.status] += 1
             counts["grasps"] += o.grasps
-            bar.update(task, advance=1, info=f"{counts['grasps']} grasps, "
-                                              f"{counts['failed'] + counts['no_grasps']} failed")
+            info = f"{counts['grasps']} grasps, {counts['failed'] + counts['no_grasps']} failed"
+            for status in (CRASHED, BUG):
+                if counts[status]:
+                    info += f", {counts[status]} {status}"
+            bar.update(task, advance=1, info=info)
 
         yield on_plan, on_scene
 
@@ -69,12 +74,13 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
     """Counts, throughput, mean seconds per stage, and each failure with its reason."""
     scenes, ran = summary.scenes, summary.ran
     t = Table(title=f"generated into {out}")
-    for name in ("scenes ok", "failed", "done before", "grasps", "positions", "scenes / min",
+    for name in ("scenes ok", "failed", "crashed", "done before", "grasps", "positions", "scenes / min",
                  "cpu s / scene"):
         t.add_column(name, justify="right")
     wall = summary.wall_seconds
     cpu = sum(s.cpu_seconds for s in ran)  # the worker process's CPU time, all its threads
-    t.add_row(str(summary.ok), str(len(summary.failed)), str(len(scenes) - len(ran)),
+    crashed = sum(s.status == CRASHED for s in scenes)
+    t.add_row(str(summary.ok), str(len(summary.failed) - crashed), str(crashed), str(len(scenes) - len(ran)),
               str(sum(s.grasps for s in scenes)), str(sum(s.positions for s in scenes)),
               f"{60 * len(ran) / wall:.1f}" if wall > 0 and ran else "-",
               f"{cpu / len(ran):.2f}" if ran else "-")
@@ -98,3 +104,19 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
         console.print(ft)
         if len(summary.failed) > 50:
             console.print(f"... and {len(summary.failed) - 50} more; by reason: {dict(reasons)}")
+    crashed = [s for s in summary.failed if s.status == CRASHED]
+    if crashed:
+        retried = sum(s.crashes < MAX_CRASHES for s in crashed)
+        console.print(f"{len(crashed)} scene(s) crashed their worker: {retried} will be retried by the "
+                      f"next run, {len(crashed) - retried} crashed {MAX_CRASHES} times and are skipped from "
+                      "now on (--retry-failed redoes them)", highlight=False)
+
+
+def print_run_stopped(console: Console, stop: RunStopped) -> None:
+    """A bug stopped the run: its traceback, then one line saying what happened and what to do."""
+    console.print(stop.traceback.rstrip(), highlight=False, markup=False, soft_wrap=True)
+    console.print(f"[bold red]bug:[/] scene {stop.scene} raised {escape(stop.error)}", highlight=False,
+                  soft_wrap=True)
+    console.print("The run stopped: this is a bug in jacquard, not a problem with the object. Finished "
+                  "scenes are kept; after the fix, the same command resumes.", highlight=False,
+                  soft_wrap=True)

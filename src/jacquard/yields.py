@@ -8,7 +8,7 @@ the outcomes of the run in memory), so every place that reports them (the run su
 
 Objects are classified apart from scenes: ``labelled`` (at least one scene with grasps),
 ``ungraspable_at_size`` (it loaded and settled, but no scene got a grasp at its drawn size) and
-``failed`` (a broken mesh or another error: no scene could be made at all).
+``failed`` (a broken mesh, a crash or another error: no scene could be made at all).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def object_status(statuses: Iterable[str]) -> str:
     seen = set(statuses)
     if "ok" in seen:
         return LABELLED
-    if seen and seen <= {"failed"}:
+    if seen and seen <= {"failed", "crashed", "bug"}:  # no scene could be made at all
         return FAILED
     return UNGRASPABLE
 

@@ -1,7 +1,8 @@
 """A whole generation run: plan jobs, skip finished scenes, run the rest, record and summarise.
 
 Resume: a scene is finished when its files are all there (``grasps.txt`` is written last) or when the
-manifest records it as ``no_grasps``/``failed`` (``retry_failed`` redoes those). A scene found on
+manifest records it as ``no_grasps``/``failed``, or as ``crashed`` twice (``retry_failed`` redoes
+those; see :mod:`jacquard.pipeline.failures`). A ``bug`` stops the run. A scene found on
 disk without a manifest record (the run was killed between writing and recording) gets its record
 back from its ``scene.json``. Temporary files of unfinished scenes (``atomic_path`` leaves them hidden
 when killed mid-write) are deleted before those scenes are redone.
@@ -11,7 +12,8 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import closing
 from pathlib import Path
 
 from jacquard.formats.jacquard import SCENE_FILES
@@ -19,6 +21,7 @@ from jacquard.generate import GenerateConfig, GenerateSummary, SceneOutcome
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.card import write_card
 from jacquard.pipeline.executors import run_jobs
+from jacquard.pipeline.failures import BUG, CRASHED, RunStopped, skip_on_resume
 from jacquard.pipeline.jobs import SceneJob, parse_shard, plan_jobs
 from jacquard.pipeline.manifest import ManifestWriter, read_manifest
 
@@ -79,19 +82,41 @@ def generate_dataset(
                     manifest.append(done)
                 done.skipped = True
                 outcomes.append(done)
-            elif rec is not None and rec["status"] in ("no_grasps", "failed") and not retry_failed:
+            elif rec is not None and skip_on_resume(rec, retry_failed):
                 outcomes.append(SceneOutcome(job.ref.name, job.k, rec["status"], error=rec.get("error"),
-                                             skipped=True))
+                                             skipped=True, crashes=rec.get("crashes", 0)))
             else:
                 remove_leftovers(out, job)
                 todo.append(job)
         if on_plan:
             on_plan(len(jobs), len(todo))
-        for outcome in run_jobs(todo, out, config, executor=executor, workers=workers,
-                                ray_address=ray_address):
+        bug = record_outcomes(run_jobs(todo, out, config, executor=executor, workers=workers,
+                                       ray_address=ray_address), records, manifest, outcomes, progress)
+    write_card(out, spec, config)
+    summary = GenerateSummary(outcomes, time.perf_counter() - start)
+    if bug is not None:
+        raise RunStopped(f"{bug.k}_{bug.object}", bug.error or "", bug.traceback or "", summary)
+    return summary
+
+
+def record_outcomes(results: Iterator[SceneOutcome], records: dict[str, dict], manifest: ManifestWriter,
+                    outcomes: list[SceneOutcome], progress: Callable[[SceneOutcome], None] | None
+                    ) -> SceneOutcome | None:
+    """Record each outcome as it arrives; stop at the first ``bug`` and return it.
+
+    A ``crashed`` scene's count goes on from its earlier records (the manifest's retry counter).
+    Stopping closes ``results``, which stops the workers; scenes they were running are redone by
+    the next run.
+    """
+    with closing(results):
+        for outcome in results:
+            if outcome.status == CRASHED:
+                earlier = records.get(f"{outcome.k}_{outcome.object}", {})
+                outcome.crashes = earlier.get("crashes", 0) + 1
             manifest.append(outcome)
             outcomes.append(outcome)
             if progress:
                 progress(outcome)
-    write_card(out, spec, config)
-    return GenerateSummary(outcomes, time.perf_counter() - start)
+            if outcome.status == BUG:
+                return outcome
+    return None

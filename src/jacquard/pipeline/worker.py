@@ -11,7 +11,9 @@ import os
 import signal
 import sys
 import time
+import traceback
 from collections import OrderedDict
+from multiprocessing.connection import Connection
 from pathlib import Path
 
 from jacquard.cpus import process_cpu_count
@@ -23,6 +25,7 @@ from jacquard.generate import (
     prepare_scene_object,
 )
 from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.failures import BUG, FAILED, format_traceback, is_bad_input
 from jacquard.pipeline.jobs import SceneJob
 
 OBJECT_CACHE_SIZE = 4
@@ -84,12 +87,17 @@ class Worker:
         return found
 
     def run(self, job: SceneJob) -> SceneOutcome:
-        """One scene, never raising: failures come back as outcomes with a reason."""
+        """One scene, never raising: failures come back as outcomes, ``failed`` for bad input and
+        ``bug`` (with the traceback) for any other exception (see :mod:`jacquard.pipeline.failures`)."""
         cpu = time.process_time()
         try:
             outcome = generate_scene(self.prepare(job), job.k, self.out, self.config)
         except Exception as e:
-            outcome = SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+            error = describe_error(e, job.ref.source)
+            if is_bad_input(e):
+                outcome = SceneOutcome(job.ref.name, job.k, FAILED, error=error)
+            else:
+                outcome = SceneOutcome(job.ref.name, job.k, BUG, error=error, traceback=format_traceback(e))
         outcome.cpu_seconds = time.process_time() - cpu
         return outcome
 
@@ -106,16 +114,20 @@ def die_with_parent() -> None:
         os._exit(1)
 
 
-_worker: Worker | None = None
+def serve(conn: Connection, out: str, config_json: str, cores: int) -> None:
+    """A local pool's worker process: one Worker, then every job sent until ``None``.
 
-
-def init_process(out: str, config_json: str, cores: int) -> None:
-    """Process-pool initializer: one Worker per process."""
-    global _worker
+    Messages back: ``("ready", None)`` once the Worker exists, ``("done", outcome)`` per job, or
+    ``("init-failed", traceback)``. Ctrl-C is left to the parent, which stops its workers itself
+    (so an interrupted run is never mistaken for a crashed worker).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent()
-    _worker = Worker(out, GenerateConfig.model_validate_json(config_json), cores)
-
-
-def run_in_process(job: SceneJob) -> SceneOutcome:
-    assert _worker is not None, "init_process was not called"
-    return _worker.run(job)
+    try:
+        worker = Worker(out, GenerateConfig.model_validate_json(config_json), cores)
+    except Exception:
+        conn.send(("init-failed", traceback.format_exc()))
+        return
+    conn.send(("ready", None))
+    while (job := conn.recv()) is not None:
+        conn.send(("done", worker.run(job)))
