@@ -15,6 +15,7 @@ from jacquard.objects import decompose as decompose_module
 from jacquard.objects.decompose import (
     CoacdParams,
     DecompositionConfig,
+    DecompositionTimeout,
     clean_hulls,
     default_cache_dir,
     is_convex,
@@ -131,46 +132,45 @@ def test_corrupt_cache_entry_is_recomputed(
     assert decompose_mesh(l_shape, FAST, cache_dir=tmp_path).cached
 
 
-def test_time_limit_falls_back_to_the_coarse_decomposition(
+def test_time_limit_is_a_retryable_timeout_never_a_fallback(
     l_shape: trimesh.Trimesh, tmp_path: Path, counter: _Counter
 ) -> None:
+    """Past its limit CoACD raises DecompositionTimeout: no coarser hulls, nothing remembered, retried."""
     config = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE, coarse_time_limit_s=60)
     start = time.perf_counter()
-    first = decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
+    with pytest.raises(DecompositionTimeout, match=r"l\.obj: coacd ran past its 0\.01 s time limit") as info:
+        decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
     assert time.perf_counter() - start < 10
-    assert first.method == "coacd-coarse" and not first.cached
-    assert first.fallback_reason == "coacd ran past 0.01 s"
-    assert first.record() == {"method": "coacd-coarse", "hulls": len(first.hulls),
-                              "faces": len(l_shape.faces), "fallback_reason": "coacd ran past 0.01 s"}
-    assert len(first.hulls) >= 1
-    assert counter.calls == 2
-    assert len(list(tmp_path.glob("*.timeout"))) == 1  # the first stage's marker
+    assert (info.value.stage, info.value.limit_s) == ("coacd", TINY_LIMIT)
+    assert counter.calls == 1  # the coarse stage was not tried: the clock does not pick the hulls
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no marker, no cache entry
 
-    again = decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
-    assert counter.calls == 2  # the marker sends a rerun straight to the cached coarse hulls
-    assert again.cached and again.record() == first.record()
-    assert all(np.array_equal(a, b) for a, b in zip(again.hulls, first.hulls, strict=True))
+    with pytest.raises(DecompositionTimeout):
+        decompose_mesh(l_shape, config, cache_dir=tmp_path, name="l.obj")
+    assert counter.calls == 2  # the same limit tries the stage again: nothing remembers the clock
 
     longer = decompose_mesh(l_shape, config.model_copy(update={"time_limit_s": 60}), cache_dir=tmp_path)
-    assert counter.calls == 3  # a larger limit tries the first stage again
+    assert counter.calls == 3
     assert longer.method == "coacd" and longer.fallback_reason is None
 
 
-def test_final_fallback_is_the_hull_of_each_body(l_shape: trimesh.Trimesh, tmp_path: Path) -> None:
-    """Both CoACD stages past their limits: one hull per connected body, never an error."""
+def test_final_fallback_is_the_hull_of_each_body(
+    l_shape: trimesh.Trimesh, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Both CoACD stages failing: one hull per connected body, never an error."""
+    monkeypatch.setattr(decompose_module, "_CHILD", "import sys; sys.exit('boom')")
     box = trimesh.creation.box((0.2, 0.2, 0.2)).apply_translation((-1.0, 0.0, 0.0))
     mesh = trimesh.util.concatenate([l_shape, box])
-    config = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE,
-                                 coarse_time_limit_s=TINY_LIMIT)
+    config = DecompositionConfig(coacd=FAST, coarse=COARSE)
     result = decompose_mesh(mesh, config, cache_dir=tmp_path, name="two.obj")
     assert result.method == "hull-per-body"
-    assert result.fallback_reason == "coacd ran past 0.01 s; coacd-coarse ran past 0.01 s"
+    assert result.fallback_reason == "coacd failed (exit 1); coacd-coarse failed (exit 1)"
     volumes = sorted(ConvexHull(h).volume for h in result.hulls)
     assert volumes == pytest.approx(sorted([box.volume, l_shape.convex_hull.volume]))
     assert decompose_mesh(mesh, config, cache_dir=tmp_path).record() == result.record()
-    none = DecompositionConfig(coacd=FAST, time_limit_s=TINY_LIMIT, coarse=None)
+    none = DecompositionConfig(coacd=FAST, coarse=None)
     only = decompose_mesh(l_shape, none, cache_dir=tmp_path / "other")
-    assert only.method == "hull-per-body" and only.fallback_reason == "coacd ran past 0.01 s"
+    assert only.method == "hull-per-body" and only.fallback_reason == "coacd failed (exit 1)"
 
 
 def test_failing_child_falls_back(
@@ -184,7 +184,6 @@ def test_failing_child_falls_back(
     assert result.method == "hull-per-body"
     assert result.fallback_reason == "coacd failed (exit 1); coacd-coarse failed (exit 1)"
     assert "boom" in caplog.text and "l.obj" in caplog.text
-    assert not list(tmp_path.glob("*.timeout"))  # a failure is not a clock: nothing is remembered
 
 
 def test_mesh_of_convex_bodies_needs_no_coacd(tmp_path: Path, counter: _Counter) -> None:
@@ -242,19 +241,23 @@ def load_faces(path: Path) -> np.ndarray:
     return load_mesh(path).faces
 
 
-def test_object_prepares_with_a_fallback_recorded(l_shape: trimesh.Trimesh, tmp_path: Path) -> None:
-    """A decomposition past its limit still gives a usable object; cache hit and miss record the same."""
+def test_object_prepares_with_a_fallback_recorded(
+    l_shape: trimesh.Trimesh, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A CoACD that fails (not a clock) still gives a usable object, recorded the same every time."""
+    monkeypatch.setattr(decompose_module, "_CHILD", "import sys; sys.exit('boom')")
     path = tmp_path / "l.obj"
     l_shape.export(path)
     (ref,) = resolve_objects(path)
     config = ObjectConfig(cache_dir=tmp_path / "cache", decomposition=DecompositionConfig(
-        coacd=FAST, time_limit_s=TINY_LIMIT, coarse=COARSE, coarse_time_limit_s=60))
+        coacd=FAST, coarse=COARSE))
     fresh = prepare_object(ref, longest_side=0.2, config=config)
-    hit = prepare_object(ref, longest_side=0.2, config=config)
-    assert fresh.extra["decomposition"]["method"] == "coacd-coarse"
-    assert fresh.extra["decomposition"]["fallback_reason"] == "coacd ran past 0.01 s"
-    assert hit.extra["decomposition"] == fresh.extra["decomposition"]
-    assert hit.hull_hash == fresh.hull_hash
+    again = prepare_object(ref, longest_side=0.2, config=config)
+    assert fresh.extra["decomposition"]["method"] == "hull-per-body"
+    reason = "coacd failed (exit 1); coacd-coarse failed (exit 1)"
+    assert fresh.extra["decomposition"]["fallback_reason"] == reason
+    assert again.extra["decomposition"] == fresh.extra["decomposition"]
+    assert again.hull_hash == fresh.hull_hash
     assert fresh.mass > 0 and np.all(np.linalg.eigvalsh(fresh.inertia) > 0)
 
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import stat
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
+from jacquard import io as io_module
 from jacquard.cli import app
 from jacquard.formats.jacquard import write_scene
-from jacquard.io import write_text_atomic
+from jacquard.io import FILE_MODE, write_text_atomic
 from tests.conftest import make_scene_arrays
 
 
@@ -32,3 +35,37 @@ def test_written_files_get_the_mode_open_would_give(tmp_path: Path) -> None:
 def test_version() -> None:
     result = CliRunner().invoke(app, ["--version"])
     assert result.exit_code == 0 and result.output.startswith("jacquard ")
+
+
+def test_atomic_write_syncs_the_file_before_the_rename_and_the_folder_after(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What makes "a scene is visible only when complete" survive a power loss (real calls, recorded)."""
+    events: list[tuple[str, str]] = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd: int) -> None:
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        real_fsync(fd)
+
+    def replace(src: str, dst: str) -> None:
+        events.append(("rename", str(dst)))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io_module.os, "fsync", fsync)
+    monkeypatch.setattr(io_module.os, "replace", replace)
+    target = tmp_path / "grasps.txt"
+    write_text_atomic(target, "1;2;3;4;5\r\n")
+    assert [kind for kind, _ in events] == ["fsync", "rename", "fsync"]
+    assert Path(events[0][1]).parent == tmp_path and Path(events[0][1]).name.endswith(".tmp")  # the file
+    assert events[1][1] == str(target) and events[2][1] == str(tmp_path)  # then its folder
+    assert target.read_bytes() == b"1;2;3;4;5\r\n" and mode(target) == FILE_MODE
+
+
+def test_exclusive_write_never_replaces(tmp_path: Path) -> None:
+    target = tmp_path / "dataset.json"
+    write_text_atomic(target, "first", exclusive=True)
+    with pytest.raises(FileExistsError):
+        write_text_atomic(target, "second", exclusive=True)
+    assert target.read_text() == "first" and mode(target) == FILE_MODE
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dataset.json"]  # no temporary left

@@ -133,11 +133,6 @@ def test_settle_limit_is_reported_and_can_raise():
         res.require()
 
 
-def test_settle_stops_at_the_wall_clock_limit():
-    res = settle(box(0.05, 0.05, 0.05), 0, config=SettleConfig(max_wall_time=1e-9))
-    assert not res.settled and res.reason == "wall_time_limit"
-
-
 def weeble(radius: float = 0.15, height: float = 0.09, density: float = 25.0) -> PreparedObject:
     """A hollow roly-poly toy: a hemisphere of ``radius`` under a cylinder of ``height``, one convex hull.
 

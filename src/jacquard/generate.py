@@ -14,6 +14,7 @@ depend on which other objects or scenes are generated, nor on their order or wor
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,7 +27,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.camera import Camera, jacquard_camera
 from jacquard.errors import DataError, JacquardError
-from jacquard.formats.jacquard import scene_name, write_scene
+from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
+from jacquard.objects.decompose import DecompositionTimeout
 from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
@@ -111,7 +113,7 @@ def derive_seed(seed: int, *parts: object) -> int:
 class SceneOutcome:
     object: str
     k: int
-    status: str  # "ok", "no_grasps" or "failed"
+    status: str  # "ok", "no_grasps", "failed" or "timeout" (retried by every later run: see failure_status)
     grasps: int = 0
     positions: int = 0
     seconds: dict[str, float] = field(default_factory=dict)  # wall seconds per stage
@@ -120,6 +122,7 @@ class SceneOutcome:
     skipped: bool = False  # finished by an earlier run (resume)
     cpu_seconds: float = 0.0  # CPU time of the worker process on this scene, all threads
     size: dict = field(default_factory=dict)  # how the object's size was drawn (objects.normalize)
+    timeouts: int = 0  # runs in which this scene's decomposition ran out of time (counted by the manifest)
 
 
 @dataclass
@@ -148,6 +151,25 @@ def describe_error(error: Exception, source: str) -> str:
         text = str(error)
         return text if source in text else f"{source}: {text}"
     return f"{source}: {type(error).__name__}: {error}"
+
+
+def failure_status(error: Exception) -> str:
+    """The scene status an error gives: ``timeout`` for a clock (retried by the next run), else ``failed``.
+
+    A wall-clock limit says how busy the machine was, not what the object is, so it never becomes a
+    result: the scene is not written and a later run tries again.
+    """
+    return "timeout" if isinstance(error, DecompositionTimeout) else "failed"
+
+
+def outcome_from_scene_json(obj_name: str, k: int, scene_json: Path, **fields: Any) -> SceneOutcome:
+    """The ``ok`` outcome of a scene already written, from its scene.json (counts, stats, size)."""
+    info = json.loads(scene_json.read_text(encoding="utf-8"))
+    stats = info.get("stats", {})
+    obj = info.get("object", {})
+    size = {**(obj.get("size") or {}), "graspable_width_m": obj.get("graspable_width_m")}
+    return SceneOutcome(obj_name, k, "ok", stats.get("rows", len(info.get("grasps", []))),
+                        stats.get("positions", 0), stats=stats, size=size, **fields)
 
 
 def plane_texture(rng: np.random.Generator) -> dict:
@@ -225,15 +247,31 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     return outcome
 
 
+def render_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
+    """Add RGB and stereo depth to scene ``k``, labelled in ``out`` by a geometry-only run.
+
+    What a geometry-only dataset generated again with rendering on does to its existing scenes:
+    the in-place path of ``jacquard render`` (:func:`jacquard.render.rerender.rerender_scene`) with
+    this run's object and render settings; grasps, depth, mask and scene.json stay as they are.
+    """
+    from jacquard.render.rerender import rerender_scene
+
+    scene_json = out / obj.name / f"{scene_name(k, obj.name)}_{SCENE_FILES['scene']}"
+    timing: dict[str, float] = {}
+    rerender_scene(scene_json, config.render, obj=obj, timing=timing)
+    return outcome_from_scene_json(obj.name, k, scene_json, seconds=timing)
+
+
 _renderer = None
 
 
 def shared_renderer(config: RenderConfig):
-    """This process's long-lived Blender, recreated only when the render settings change."""
+    """This process's long-lived Blender, recreated when the render settings change or another
+    renderer of this process closed it."""
     global _renderer
     from jacquard.render.blender import BlenderRenderer
 
-    if _renderer is None or _renderer.config != config:
+    if _renderer is None or _renderer.closed or _renderer.config != config:
         _renderer = BlenderRenderer(config)
     return _renderer
 

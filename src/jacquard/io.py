@@ -35,13 +35,14 @@ def fsync_directory(folder: Path) -> None:
 
 
 @contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, *, exclusive: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
     A killed process leaves at worst a hidden ``.tmp`` file, never a half-written ``path``. The file
     is synced before the rename and its folder after it, so a finished file survives a power loss,
     and it gets the mode a plain ``open`` would give (``mkstemp`` makes 0600 files that nobody else
-    on a shared folder could read).
+    on a shared folder could read). ``exclusive``: never replace an existing ``path`` (the file is
+    linked into place, and :class:`FileExistsError` raised if ``path`` exists by then).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -53,16 +54,32 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with open(tmp_path, "rb+") as f:
             os.fsync(f.fileno())
         os.chmod(tmp_path, FILE_MODE)
-        os.replace(tmp_path, path)
+        if exclusive:
+            _link_exclusive(tmp_path, path)
+        else:
+            os.replace(tmp_path, path)
         fsync_directory(path.parent)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
+def _link_exclusive(tmp: Path, path: Path) -> None:
+    """Put ``tmp`` at ``path`` unless ``path`` exists (FileExistsError); atomic where links exist."""
+    try:
+        os.link(tmp, path)  # atomic, and fails where path exists
+    except FileExistsError:
+        raise
+    except OSError:  # a file system without hard links: check, then rename (a narrow race remains)
+        if path.exists():
+            raise FileExistsError(path) from None
+        os.replace(tmp, path)
+
+
+def write_text_atomic(path: str | Path, text: str, *, exclusive: bool = False) -> None:
+    """Write ``text`` to ``path`` through :func:`atomic_path` (``exclusive``: only if it does not exist)."""
     # newline="" keeps the line endings exactly as given (Jacquard uses CRLF).
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+    with atomic_path(path, exclusive=exclusive) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
         f.write(text)
 
 

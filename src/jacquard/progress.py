@@ -98,3 +98,8 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
         console.print(ft)
         if len(summary.failed) > 50:
             console.print(f"... and {len(summary.failed) - 50} more; by reason: {dict(reasons)}")
+    timeouts = sum(s.status == "timeout" for s in summary.scenes)
+    if timeouts:
+        console.print(f"{timeouts} scenes timed out in decomposition (the machine's clock, not the object): "
+                      "run the same command again to retry them, or raise "
+                      "objects.decomposition.time_limit_s (not a dataset setting).")

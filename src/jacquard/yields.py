@@ -54,8 +54,8 @@ def object_status(statuses: Iterable[str]) -> str:
     seen = set(statuses)
     if "ok" in seen:
         return LABELLED
-    if seen and seen <= {"failed"}:
-        return FAILED
+    if seen and "no_grasps" not in seen:
+        return FAILED  # only failures (or "timeout": not done yet): nothing says it is ungraspable
     return UNGRASPABLE
 
 

@@ -12,16 +12,18 @@ has the measurements behind the choices):
    decomposed body by body (:func:`coacd_inputs`: convex bodies keep their own hull). A mesh above
    ``simplify_above_faces`` faces is first quadric-decimated to ``simplify_to_faces`` faces for
    this input only (the visual and ray-cast mesh stay the full one).
-4. ``coacd-coarse``: if stage 3 ran past its time limit (or failed), a much coarser CoACD
-   (:data:`COARSE_COACD`) with its own limit.
+4. ``coacd-coarse``: if stage 3 failed (crashed, or gave no hull with volume), a much coarser
+   CoACD (:data:`COARSE_COACD`) with its own limit.
 5. ``hull-per-body``: if that failed too, the convex hull of each connected body (of the whole mesh
-   where no body has volume). Always succeeds: a clock never loses an object.
+   where no body has volume). Always succeeds.
 
-The time limits are wall clocks: a heavily loaded machine can push a mesh to a fallback that an
-idle one would not take. So a stage that ran past its limit leaves a marker in the cache (its key
-plus ``.timeout``): a rerun with the same or a smaller limit goes straight to the fallback, whose
-result is cached under its own key, so the same cache always gives the same hulls. A larger limit
-tries again.
+The time limits are wall clocks, and a clock must not decide an object's hulls: a busy machine
+would record a coarser decomposition (and so other labels) than an idle one. So a CoACD stage that
+runs past its limit does *not* fall back: :func:`decompose_mesh` raises
+:class:`DecompositionTimeout`, which generation records as the retryable scene status ``timeout``
+(retried on every later run, counted in the manifest), and nothing of the object is written. Only
+failures that do not depend on the clock (CoACD crashing, hulls without volume) take the fallbacks.
+The limits are therefore not part of the dataset's settings hash: raising one on resume is allowed.
 
 CoACD results are cached under a key made of the mesh bytes, the stage's parameters, the
 simplification target and the CoACD version; a hit is one small ``.npz`` read (milliseconds). Cache
@@ -57,6 +59,7 @@ import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 
+from jacquard.errors import JacquardError
 from jacquard.io import atomic_path
 from jacquard.objects.mesh import ObjectError
 
@@ -123,11 +126,14 @@ class DecompositionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     coacd: CoacdParams = Field(DEFAULT_COACD, description="the CoACD stage")
-    time_limit_s: float = Field(60.0, gt=0, description="wall-clock limit of the CoACD stage")
+    time_limit_s: float = Field(
+        60.0, gt=0, description="wall-clock limit of the CoACD stage; past it the scene is `timeout`, "
+        "retried by the next run (no fallback, not a dataset setting)")
     coarse: CoacdParams | None = Field(
-        COARSE_COACD, description="the coarser CoACD tried when the first runs out of time or fails "
+        COARSE_COACD, description="the coarser CoACD tried when the first fails (not when out of time) "
         "(None: go straight to the hulls of the connected bodies)")
-    coarse_time_limit_s: float = Field(30.0, gt=0, description="wall-clock limit of the coarse stage")
+    coarse_time_limit_s: float = Field(
+        30.0, gt=0, description="wall-clock limit of the coarse stage (as time_limit_s)")
     simplify_above_faces: int = Field(
         20_000, ge=0, description="decimate CoACD's input above this many faces (0: never)")
     simplify_to_faces: int = Field(10_000, ge=4, description="faces of the decimated CoACD input")
@@ -160,6 +166,20 @@ class Decomposition:
         if self.fallback_reason is not None:
             out["fallback_reason"] = self.fallback_reason
         return out
+
+
+class DecompositionTimeout(JacquardError):
+    """A CoACD stage ran past its wall-clock limit: a fact about this run's machine, not the object.
+
+    Never turned into a fallback (that would let the clock choose the hulls); generation records the
+    scene as ``timeout`` and retries it on the next run.
+    """
+
+    def __init__(self, name: str, stage: str, limit_s: float) -> None:
+        self.name, self.stage, self.limit_s = name, stage, limit_s
+        super().__init__(f"{name}: {stage} ran past its {limit_s:g} s time limit (the clock, not the "
+                         "object: retried on the next run; raise objects.decomposition."
+                         f"{'coarse_' if stage == 'coacd-coarse' else ''}time_limit_s if it keeps happening)")
 
 
 class _StageFailed(Exception):
@@ -325,11 +345,12 @@ def decompose_mesh(
     time_limit_s: float | None = None,
     name: str = "<mesh>",
 ) -> Decomposition:
-    """Convex hulls covering ``mesh`` by the stages of the module docstring; never fails for a clock.
+    """Convex hulls covering ``mesh`` by the stages of the module docstring.
 
     ``config`` may be just the CoACD parameters (the other settings at their defaults);
     ``time_limit_s`` overrides the CoACD stage's limit. ``name`` (the source file) is used in log
-    messages and errors. Raises :class:`ObjectError` only for a mesh without any volume.
+    messages and errors. Raises :class:`ObjectError` only for a mesh without any volume, and
+    :class:`DecompositionTimeout` when a CoACD stage runs past its limit (never a fallback).
     """
     if config is None:
         config = DecompositionConfig()
@@ -380,20 +401,16 @@ def decompose_mesh(
                             simplified_faces=input_faces if simplify_to is not None else None)
             reasons.append(f"{method} produced no hull with volume")
             continue
-        past = _read_timeout(entry)
-        if past is not None and past >= limit:
-            reasons.append(f"{method} ran past {limit:g} s")
-            continue
         try:
             exact, inputs, input_faces = source()
             part_points, used = (_run_coacd([(b.vertices, b.faces) for b in inputs], params, limit)
                                  if inputs else ([], 0.0))
         except _StageFailed as failed:
+            if failed.timed_out:
+                raise DecompositionTimeout(name, method, limit) from None
             reason = f"{method} {failed.reason}"
             log.warning("%s: %s%s", name, reason, f" ({failed.detail})" if failed.detail else "")
             cpu += failed.cpu
-            if failed.timed_out:
-                _write_timeout(entry, limit)
             reasons.append(reason)
             continue
         cpu += used
@@ -493,24 +510,6 @@ def _write_cache(entry: Path, hulls: list[np.ndarray], input_faces: int) -> None
     arrays = {f"hull_{i:04d}": h for i, h in enumerate(hulls)}
     _atomic(entry, lambda f: np.savez(f, count=np.array(len(hulls)),
                                       input_faces=np.array(input_faces), **arrays))
-
-
-def _timeout_path(entry: Path) -> Path:
-    return entry.with_suffix(".timeout")
-
-
-def _read_timeout(entry: Path) -> float | None:
-    """The time limit a stage ran past before (a marker), or None."""
-    try:
-        return float(json.loads(_timeout_path(entry).read_text())["limit_s"])
-    except (OSError, KeyError, ValueError, TypeError):
-        return None
-
-
-def _write_timeout(entry: Path, limit: float) -> None:
-    past = _read_timeout(entry)
-    limit = max(limit, past) if past is not None else limit
-    _atomic(_timeout_path(entry), lambda f: f.write(json.dumps({"limit_s": limit}).encode()))
 
 
 def _atomic(path: Path, write: object) -> None:

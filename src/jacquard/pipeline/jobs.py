@@ -11,10 +11,15 @@ from jacquard.objects.source import ObjectRef
 
 @dataclass(frozen=True)
 class SceneJob:
-    """Scene ``k`` of one object. Its outputs depend only on (seed, object, k)."""
+    """Scene ``k`` of one object. Its outputs depend only on (seed, object, k).
+
+    ``render_only``: the scene is labelled on disk but lacks the RGB and stereo depth that this
+    run's settings ask for (a geometry-only dataset generated again with rendering on).
+    """
 
     ref: ObjectRef
     k: int
+    render_only: bool = False
 
     @property
     def name(self) -> str:

@@ -1,49 +1,62 @@
-"""A whole generation run: plan jobs, skip finished scenes, run the rest, record and summarise.
+"""A whole generation run: check settings, plan jobs, skip finished scenes, run the rest, record.
 
-Resume: a scene is finished when its files are all there (``grasps.txt`` is written last) or when the
-manifest records it as ``no_grasps``/``failed`` (``retry_failed`` redoes those). A scene found on
-disk without a manifest record (the run was killed between writing and recording) gets its record
-back from its ``scene.json``. Temporary files of unfinished scenes (``atomic_path`` leaves them hidden
-when killed mid-write) are deleted before those scenes are redone.
+Before any work the run checks the folder's ``dataset.json`` (:func:`jacquard.pipeline.card.claim_dataset`):
+a dataset made with other settings is refused with the list of differences, and nothing is written.
+
+Resume: a scene is finished when every file its settings ask for is there (:func:`required_files`:
+with rendering on, RGB and stereo depth too) or when the manifest records it as
+``no_grasps``/``failed`` (``retry_failed`` redoes those). A labelled scene that lacks only its RGB
+and stereo depth (made by a geometry-only run, now generated with rendering on) is rendered, its
+labels kept (a ``render_only`` job). A ``timeout`` (a decomposition past its wall-clock limit) is
+never final: every run retries it, and the manifest counts the runs that timed out (``timeouts``).
+A scene found on disk without a manifest record (the run was killed between writing and recording)
+gets its record back from its ``scene.json``. Temporary files of unfinished scenes (``atomic_path``
+leaves them hidden when killed mid-write) are deleted before those scenes are redone.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from jacquard.formats.jacquard import SCENE_FILES
-from jacquard.generate import GenerateConfig, GenerateSummary, SceneOutcome
+from jacquard.generate import GenerateConfig, GenerateSummary, SceneOutcome, outcome_from_scene_json
 from jacquard.objects.source import resolve_objects
-from jacquard.pipeline.card import write_card
+from jacquard.pipeline.card import claim_dataset, write_card
 from jacquard.pipeline.executors import run_jobs
 from jacquard.pipeline.jobs import SceneJob, parse_shard, plan_jobs
 from jacquard.pipeline.manifest import ManifestWriter, read_manifest
 
+LABEL_FILES = ("perfect_depth", "mask", "scene", "grasps")
+RENDER_FILES = ("rgb", "stereo_depth")
+FINAL_STATUSES = ("no_grasps", "failed")  # skipped by a resume unless retry_failed; "timeout" never is
 
-def scene_on_disk(out: Path, job: SceneJob) -> Path | None:
-    """The scene.json of a completely written scene, else None."""
-    folder = out / job.ref.name
-    grasps = folder / f"{job.name}_{SCENE_FILES['grasps']}"
-    scene = folder / f"{job.name}_{SCENE_FILES['scene']}"
-    return scene if grasps.is_file() and scene.is_file() else None
+
+def required_files(config: GenerateConfig) -> tuple[str, ...]:
+    """The files (``SCENE_FILES`` kinds) a finished scene has under ``config``."""
+    return LABEL_FILES + RENDER_FILES if config.render.enabled else LABEL_FILES
+
+
+def scene_file(out: Path, job: SceneJob, kind: str) -> Path:
+    return out / job.ref.name / f"{job.name}_{SCENE_FILES[kind]}"
+
+
+def scene_on_disk(out: Path, job: SceneJob, config: GenerateConfig) -> Path | None:
+    """The scene.json of a scene with every file ``config`` asks for, else None."""
+    complete = all(scene_file(out, job, kind).is_file() for kind in required_files(config))
+    return scene_file(out, job, "scene") if complete else None
+
+
+def labelled_on_disk(out: Path, job: SceneJob) -> bool:
+    """Whether the scene's labels, depth and mask are all written (renders aside)."""
+    return all(scene_file(out, job, kind).is_file() for kind in LABEL_FILES)
 
 
 def remove_leftovers(out: Path, job: SceneJob) -> None:
     """Delete the hidden temporary files a killed run left for a scene about to be redone."""
     for leftover in (out / job.ref.name).glob(f".{job.name}_*.tmp"):
         leftover.unlink(missing_ok=True)
-
-
-def recovered_outcome(job: SceneJob, scene_json: Path) -> SceneOutcome:
-    info = json.loads(scene_json.read_text(encoding="utf-8"))
-    stats = info.get("stats", {})
-    obj = info.get("object", {})
-    size = {**(obj.get("size") or {}), "graspable_width_m": obj.get("graspable_width_m")}
-    return SceneOutcome(job.ref.name, job.k, "ok", stats.get("rows", len(info.get("grasps", []))),
-                        stats.get("positions", 0), {}, stats=stats, size=size)
 
 
 def generate_dataset(
@@ -63,32 +76,34 @@ def generate_dataset(
     start = time.perf_counter()
     config = config or GenerateConfig()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     refs = resolve_objects(spec, seed=config.seed)
     jobs = plan_jobs(refs, config.scenes_per_object, parse_shard(shard))
+    claim_dataset(out, spec, config)  # refuses other settings before anything is written
     records = read_manifest(out)
     todo: list[SceneJob] = []
     outcomes: list[SceneOutcome] = []
     with ManifestWriter(out) as manifest:
         for job in jobs:
-            on_disk = scene_on_disk(out, job)
+            on_disk = scene_on_disk(out, job, config)
             rec = records.get(job.name)
             if on_disk is not None:
-                done = recovered_outcome(job, on_disk)
+                done = outcome_from_scene_json(job.ref.name, job.k, on_disk)
                 if rec is None or rec["status"] != "ok":
                     manifest.append(done)
                 done.skipped = True
                 outcomes.append(done)
-            elif rec is not None and rec["status"] in ("no_grasps", "failed") and not retry_failed:
+            elif rec is not None and rec["status"] in FINAL_STATUSES and not retry_failed:
                 outcomes.append(SceneOutcome(job.ref.name, job.k, rec["status"], error=rec.get("error"),
                                              skipped=True))
             else:
                 remove_leftovers(out, job)
-                todo.append(job)
+                todo.append(SceneJob(job.ref, job.k, render_only=labelled_on_disk(out, job)))
         if on_plan:
             on_plan(len(jobs), len(todo))
         for outcome in run_jobs(todo, out, config, executor=executor, workers=workers,
                                 ray_address=ray_address):
+            before = records.get(f"{outcome.k}_{outcome.object}", {})
+            outcome.timeouts = int(before.get("timeouts", 0)) + (outcome.status == "timeout")
             manifest.append(outcome)
             outcomes.append(outcome)
             if progress:

@@ -19,8 +19,10 @@ from jacquard.generate import (
     GenerateConfig,
     SceneOutcome,
     describe_error,
+    failure_status,
     generate_scene,
     prepare_scene_object,
+    render_scene,
 )
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.jobs import SceneJob
@@ -87,9 +89,11 @@ class Worker:
         """One scene, never raising: failures come back as outcomes with a reason."""
         cpu = time.process_time()
         try:
-            outcome = generate_scene(self.prepare(job), job.k, self.out, self.config)
+            work = render_scene if job.render_only else generate_scene
+            outcome = work(self.prepare(job), job.k, self.out, self.config)
         except Exception as e:
-            outcome = SceneOutcome(job.ref.name, job.k, "failed", error=describe_error(e, job.ref.source))
+            outcome = SceneOutcome(job.ref.name, job.k, failure_status(e),
+                                   error=describe_error(e, job.ref.source))
         outcome.cpu_seconds = time.process_time() - cpu
         return outcome
 

@@ -292,6 +292,11 @@ class BlenderRenderer:
         _ACTIVE = self
 
     # --- lifetime ---------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        """True once closed, by :meth:`close` or by a newer renderer of this process."""
+        return self._closed
+
     def close(self) -> None:
         global _ACTIVE
         if self._closed:

@@ -20,6 +20,7 @@ import numpy as np
 from jacquard.errors import DataError
 from jacquard.formats.jacquard import open_scene, write_scene
 from jacquard.grasp import Grasp
+from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import SceneRecord
 
@@ -31,13 +32,20 @@ def rescale_grasp(g: Grasp, factor: float) -> Grasp:
 
 
 def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None = None,
-                   resolution: int | None = None) -> Path:
-    """Render one scene again; returns the prefix of the written scene. ``settings``: RenderSettings."""
+                   resolution: int | None = None, *, obj: PreparedObject | None = None,
+                   timing: dict[str, float] | None = None) -> Path:
+    """Render one scene again; returns the prefix of the written scene. ``settings``: RenderSettings.
+
+    ``obj`` is the scene's object when the caller has it prepared already (generation completing a
+    geometry-only dataset); else it is rebuilt from the scene record. ``timing`` receives the
+    seconds of the render stages.
+    """
     from jacquard.generate import render_images
 
     scene = open_scene(scene_json)
     record = SceneRecord.from_dict(scene.scene_info, str(scene.path("scene")))
-    obj = record.rebuild_object(path=str(scene.path("scene")))
+    if obj is None:
+        obj = record.rebuild_object(path=str(scene.path("scene")))
     width = record.camera.width
     resolution = resolution or width
     same_size = resolution == width
@@ -53,7 +61,7 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
         depth, mask = raycaster.render(record.camera, (record.pose.position, record.pose.quaternion))
         factor = resolution / width
         grasps = [Grasp(*np.round(rescale_grasp(g, factor).as_tuple(), 5)) for g in scene.grasps]
-    images = render_images(record, obj, raycaster, mask, settings, {})
+    images = render_images(record, obj, raycaster, mask, settings, {} if timing is None else timing)
     if same_size and root.resolve() == scene.folder.parent.resolve():  # in place: the rest is unchanged
         return write_scene(root, scene.obj_id, scene.k, **images).prefix
     written = write_scene(root, scene.obj_id, scene.k, perfect_depth=depth, mask=mask, grasps=grasps,

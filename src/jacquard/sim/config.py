@@ -91,8 +91,8 @@ class SettleConfig(_Config):
     linear_velocity: float = Field(0.005, gt=0, description="at rest below this com speed, m/s")
     angular_velocity: float = Field(0.05, gt=0, description="at rest below this angular speed, rad/s")
     rest_time: float = Field(0.2, gt=0, description="both thresholds held this long (simulated s)")
-    max_sim_time: float = Field(10.0, gt=0, description="give up after this much simulated time, s")
-    max_wall_time: float = Field(30.0, gt=0, description="give up after this much real time, s")
+    max_sim_time: float = Field(
+        10.0, gt=0, description="give up after this much simulated time, s (the only limit: no clock)")
     rolling_friction: float = Field(
         0.001,
         ge=0,
@@ -110,6 +110,15 @@ class SettleConfig(_Config):
         2, ge=1, description="... or once this many confirmations failed (at rest, but in a pose the "
         "trial physics does not keep)"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_wall_time(cls, data: object) -> object:
+        # Settling used to give up after ``max_wall_time`` of real time as well; scene.json files and
+        # dataset cards written then still carry the key. It never changes what a rebuild does now.
+        if isinstance(data, dict) and "max_wall_time" in data:
+            data = {k: v for k, v in data.items() if k != "max_wall_time"}
+        return data
 
 
 class GripperConfig(_Config):

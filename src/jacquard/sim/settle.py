@@ -3,8 +3,9 @@
 The drop is drawn from ``seed`` alone (numpy ``default_rng``): a uniformly random orientation, a
 position uniform in a disc of ``drop_xy_radius`` around the origin, the lowest hull point a gap drawn
 from ``drop_gap`` above the plane, zero velocity. The object is at rest once its com speed and
-angular speed stay below the thresholds for ``rest_time`` of simulated time; simulated time
-(``max_sim_time``) and real time (``max_wall_time``) both bound the search. The model is plane +
+angular speed stay below the thresholds for ``rest_time`` of simulated time; only simulated time
+(``max_sim_time``, i.e. a number of steps) bounds the search, never the clock, so a busy machine
+and an idle one settle every scene identically (``tests/test_settle_clock.py``). The model is plane +
 object only (the gripper does not exist yet); the trial model has the same contacts, so the recorded
 pose is at rest there too.
 
@@ -28,7 +29,6 @@ An object that settles before either trigger is simulated exactly as without thi
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import mujoco
@@ -38,8 +38,6 @@ from jacquard.errors import JacquardError
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.config import PhysicsConfig, SettleConfig
 from jacquard.sim.model import build_model, usable_hulls
-
-WALL_CHECK_STEPS = 100  # read the clock this often (steps)
 
 
 class SettleError(JacquardError):
@@ -84,10 +82,9 @@ class SettleResult:
     drop: ObjectPose
     pose: ObjectPose
     settled: bool
-    reason: str  # "settled", "sim_time_limit" or "wall_time_limit"
+    reason: str  # "settled" or "sim_time_limit"
     sim_time: float
     steps: int
-    wall_time: float
     damping_start: float | None = None  # simulated s at which damping began; None: it was not needed
     failed_confirmations: int = 0
 
@@ -97,7 +94,7 @@ class SettleResult:
         return self.damping_start is not None
 
     def to_dict(self) -> dict:
-        """What a scene file records (deterministic: no wall time)."""
+        """What a scene file records (deterministic: nothing here depends on the clock)."""
         return {
             "settled": self.settled,
             "reason": self.reason,
@@ -113,8 +110,8 @@ class SettleResult:
         """Self if settled, else a :class:`SettleError` saying which limit stopped it."""
         if not self.settled:
             raise SettleError(
-                f"object did not come to rest ({self.reason}) after {self.sim_time:.2f} s simulated, "
-                f"{self.wall_time:.2f} s real{', damped' if self.damped else ''}; "
+                f"object did not come to rest ({self.reason}) after {self.sim_time:.2f} s simulated "
+                f"({self.steps} steps{', damped' if self.damped else ''}); "
                 f"last position {np.round(self.pose.position, 4).tolist()}"
             )
         return self
@@ -172,13 +169,12 @@ def settle(
     confirm_steps = int(np.ceil(config.confirm_time / dt))
     max_steps = int(np.ceil(config.max_sim_time / dt))
     damping_after = int(np.ceil(config.damping_after / dt))
-    deadline = time.perf_counter() + config.max_wall_time
-    start, steps, reason = time.perf_counter(), 0, "sim_time_limit"
+    steps, reason = 0, "sim_time_limit"
     damping_start: int | None = None  # the step at which damping began
     failures = 0
 
     def result(pose: ObjectPose, settled: bool, why: str) -> SettleResult:
-        return SettleResult(drop, pose, settled, why, steps * dt, steps, time.perf_counter() - start,
+        return SettleResult(drop, pose, settled, why, steps * dt, steps,
                             None if damping_start is None else damping_start * dt, failures)
 
     while steps < max_steps:
@@ -189,9 +185,9 @@ def settle(
             sim = damped
         if damping_start is None:
             until = min(max_steps, damping_after)  # stop at the damping trigger
-            n, reason = sim.run_until_calm(config, rest_steps, until - steps, deadline)
+            n, reason = sim.run_until_calm(config, rest_steps, until - steps)
         else:
-            n, reason = sim.run_until_still(config, rest_steps, max_steps - steps, deadline, obj)
+            n, reason = sim.run_until_still(config, rest_steps, max_steps - steps, obj)
         steps += n
         if reason == "interrupted":  # the damping trigger (or the limit): go on damped
             reason = "sim_time_limit"
@@ -238,12 +234,10 @@ class _Sim:
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
 
-    def run_until_calm(
-        self, config: SettleConfig, rest_steps: int, max_steps: int, deadline: float
-    ) -> tuple[int, str]:
+    def run_until_calm(self, config: SettleConfig, rest_steps: int, max_steps: int) -> tuple[int, str]:
         """Step until the velocity thresholds held ``rest_steps`` steps: (steps taken, reason).
 
-        The reason is "settled", "wall_time_limit" or "interrupted" (``max_steps`` taken).
+        The reason is "settled" or "interrupted" (``max_steps`` taken).
         """
         m, d = self.model, self.data
         lin2, ang2 = config.linear_velocity**2, config.angular_velocity**2
@@ -255,12 +249,10 @@ class _Sim:
             calm = calm + 1 if slow else 0
             if calm >= rest_steps:
                 return step, "settled"
-            if step % WALL_CHECK_STEPS == 0 and time.perf_counter() > deadline:
-                return step, "wall_time_limit"
         return max_steps, "interrupted"
 
     def run_until_still(
-        self, config: SettleConfig, rest_steps: int, max_steps: int, deadline: float, obj: PreparedObject
+        self, config: SettleConfig, rest_steps: int, max_steps: int, obj: PreparedObject
     ) -> tuple[int, str]:
         """Step with kinetic damping until the object stayed within ``confirm_distance`` and
         ``confirm_angle`` of one pose for ``rest_steps`` steps: (steps taken, reason as above)."""
@@ -287,6 +279,4 @@ class _Sim:
                     return step, "settled"
             else:
                 anchor[:], held = q[:7], 0
-            if step % WALL_CHECK_STEPS == 0 and time.perf_counter() > deadline:
-                return step, "wall_time_limit"
         return max_steps, "interrupted"
