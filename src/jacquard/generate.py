@@ -14,6 +14,7 @@ depend on which other objects or scenes are generated, nor on their order or wor
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
 from jacquard.camera import Camera, jacquard_camera
 from jacquard.errors import DataError, JacquardError
-from jacquard.formats.jacquard import scene_name, write_scene
+from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
 from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
@@ -111,7 +112,7 @@ def derive_seed(seed: int, *parts: object) -> int:
 class SceneOutcome:
     object: str
     k: int
-    status: str  # "ok", "no_grasps", or a failure: "failed", "bug", "crashed" (pipeline.failures)
+    status: str  # "ok", "no_grasps", or a failure: "failed", "timeout", "bug", "crashed" (pipeline.failures)
     grasps: int = 0
     positions: int = 0
     seconds: dict[str, float] = field(default_factory=dict)  # wall seconds per stage
@@ -122,6 +123,7 @@ class SceneOutcome:
     size: dict = field(default_factory=dict)  # how the object's size was drawn (objects.normalize)
     traceback: str | None = None  # a "bug": where it was raised
     crashes: int = 0  # a "crashed" scene: how many runs its worker died in (resume retries once)
+    timeouts: int = 0  # runs in which this scene's decomposition ran out of time (counted by the manifest)
 
 
 @dataclass
@@ -150,6 +152,16 @@ def describe_error(error: Exception, source: str) -> str:
         text = str(error)
         return text if source in text else f"{source}: {text}"
     return f"{source}: {type(error).__name__}: {error}"
+
+
+def outcome_from_scene_json(obj_name: str, k: int, scene_json: Path, **fields: Any) -> SceneOutcome:
+    """The ``ok`` outcome of a scene already written, from its scene.json (counts, stats, size)."""
+    info = json.loads(scene_json.read_text(encoding="utf-8"))
+    stats = info.get("stats", {})
+    obj = info.get("object", {})
+    size = {**(obj.get("size") or {}), "graspable_width_m": obj.get("graspable_width_m")}
+    return SceneOutcome(obj_name, k, "ok", stats.get("rows", len(info.get("grasps", []))),
+                        stats.get("positions", 0), stats=stats, size=size, **fields)
 
 
 def plane_texture(rng: np.random.Generator) -> dict:
@@ -227,15 +239,31 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     return outcome
 
 
+def render_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
+    """Add RGB and stereo depth to scene ``k``, labelled in ``out`` by a geometry-only run.
+
+    What a geometry-only dataset generated again with rendering on does to its existing scenes:
+    the in-place path of ``jacquard render`` (:func:`jacquard.render.rerender.rerender_scene`) with
+    this run's object and render settings; grasps, depth, mask and scene.json stay as they are.
+    """
+    from jacquard.render.rerender import rerender_scene
+
+    scene_json = out / obj.name / f"{scene_name(k, obj.name)}_{SCENE_FILES['scene']}"
+    timing: dict[str, float] = {}
+    rerender_scene(scene_json, config.render, obj=obj, timing=timing)
+    return outcome_from_scene_json(obj.name, k, scene_json, seconds=timing)
+
+
 _renderer = None
 
 
 def shared_renderer(config: RenderConfig):
-    """This process's long-lived Blender, recreated only when the render settings change."""
+    """This process's long-lived Blender, recreated when the render settings change or another
+    renderer of this process closed it."""
     global _renderer
     from jacquard.render.blender import BlenderRenderer
 
-    if _renderer is None or _renderer.config != config:
+    if _renderer is None or _renderer.closed or _renderer.config != config:
         _renderer = BlenderRenderer(config)
     return _renderer
 

@@ -21,7 +21,7 @@ from rich.progress import (
 from rich.table import Table
 
 from jacquard.generate import GenerateSummary, SceneOutcome
-from jacquard.pipeline.failures import BUG, CRASHED, MAX_CRASHES, RunStopped
+from jacquard.pipeline.failures import BUG, CRASHED, MAX_CRASHES, TIMEOUT, RunStopped
 from jacquard.yields import comparison_rows, yield_figures
 
 
@@ -110,6 +110,11 @@ def print_generation_summary(console: Console, summary: GenerateSummary, out: Pa
         console.print(f"{len(crashed)} scene(s) crashed their worker: {retried} will be retried by the "
                       f"next run, {len(crashed) - retried} crashed {MAX_CRASHES} times and are skipped from "
                       "now on (--retry-failed redoes them)", highlight=False)
+    timeouts = sum(s.status == TIMEOUT for s in summary.scenes)
+    if timeouts:
+        console.print(f"{timeouts} scenes timed out in decomposition (the machine's clock, not the object): "
+                      "run the same command again to retry them, or raise "
+                      "objects.decomposition.time_limit_s (not a dataset setting).")
 
 
 def print_run_stopped(console: Console, stop: RunStopped) -> None:

@@ -54,7 +54,8 @@ def object_status(statuses: Iterable[str]) -> str:
     seen = set(statuses)
     if "ok" in seen:
         return LABELLED
-    if seen and seen <= {"failed", "crashed", "bug"}:  # no scene could be made at all
+    if seen and "no_grasps" not in seen:
+        # Only failures (failed, crashed, bug, or a timeout not retried yet): nothing says "ungraspable".
         return FAILED
     return UNGRASPABLE
 

@@ -9,6 +9,9 @@ Three kinds of failure, told apart here and nowhere else:
 * ``bug``: any other exception in a worker is a programming error, not a property of the object.
   It is recorded with its traceback and stops the run (:class:`RunStopped`): the scenes already
   finished stay, and re-running after the fix resumes (a ``bug`` record is never skipped).
+* ``timeout``: a decomposition ran past its wall-clock limit
+  (:class:`~jacquard.objects.decompose.DecompositionTimeout`): a fact about the machine's load, not
+  the object. Nothing is written and every later run retries it (the manifest counts ``timeouts``).
 * ``crashed``: the worker process died (a signal, a segfault in native code, the out-of-memory
   killer). Only the scene it was running is charged; the run goes on with a fresh worker. Resume
   retries a crashed scene until it has crashed :data:`MAX_CRASHES` times, then skips it. A worker
@@ -23,8 +26,9 @@ from collections.abc import Mapping
 from typing import Any
 
 from jacquard.errors import JacquardError
+from jacquard.objects.decompose import DecompositionTimeout
 
-FAILED, BUG, CRASHED = "failed", "bug", "crashed"
+FAILED, BUG, CRASHED, TIMEOUT = "failed", "bug", "crashed", "timeout"
 MAX_CRASHES = 2  # the first crash and one retry on resume
 EXIT_BUG = 3  # `jacquard generate`'s exit code when a bug stopped the run (1, 2: scenes failed)
 SETTLED_STATUSES = ("no_grasps", FAILED)  # properties of the object: not redone on resume
@@ -33,6 +37,13 @@ SETTLED_STATUSES = ("no_grasps", FAILED)  # properties of the object: not redone
 def is_bad_input(error: BaseException) -> bool:
     """True for errors that describe the object (its scene fails); False for bugs (the run stops)."""
     return isinstance(error, JacquardError)
+
+
+def failure_status(error: BaseException) -> str:
+    """The status of a scene that raised ``error``: ``timeout``, ``failed`` (bad input) or ``bug``."""
+    if isinstance(error, DecompositionTimeout):
+        return TIMEOUT
+    return FAILED if is_bad_input(error) else BUG
 
 
 def format_traceback(error: BaseException) -> str:

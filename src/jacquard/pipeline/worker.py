@@ -23,9 +23,10 @@ from jacquard.generate import (
     describe_error,
     generate_scene,
     prepare_scene_object,
+    render_scene,
 )
 from jacquard.objects.types import PreparedObject
-from jacquard.pipeline.failures import BUG, FAILED, format_traceback, is_bad_input
+from jacquard.pipeline.failures import BUG, failure_status, format_traceback
 from jacquard.pipeline.jobs import SceneJob
 
 OBJECT_CACHE_SIZE = 4
@@ -91,13 +92,13 @@ class Worker:
         ``bug`` (with the traceback) for any other exception (see :mod:`jacquard.pipeline.failures`)."""
         cpu = time.process_time()
         try:
-            outcome = generate_scene(self.prepare(job), job.k, self.out, self.config)
+            work = render_scene if job.render_only else generate_scene
+            outcome = work(self.prepare(job), job.k, self.out, self.config)
         except Exception as e:
             error = describe_error(e, job.ref.source)
-            if is_bad_input(e):
-                outcome = SceneOutcome(job.ref.name, job.k, FAILED, error=error)
-            else:
-                outcome = SceneOutcome(job.ref.name, job.k, BUG, error=error, traceback=format_traceback(e))
+            outcome = SceneOutcome(job.ref.name, job.k, failure_status(e), error=error)
+            if outcome.status == BUG:
+                outcome.traceback = format_traceback(e)
         outcome.cpu_seconds = time.process_time() - cpu
         return outcome
 
