@@ -91,7 +91,7 @@ def dataset_scenes(root: Path, resolution: int | None) -> Iterator[Scene]:
         record = SceneRecord.from_dict(s.scene_info, str(s.path("scene")))
         if resolution and resolution != record.camera.width:
             record = dataclasses.replace(record, camera=record.camera.with_resolution(resolution))
-        obj = record.rebuild_object()
+        obj = record.rebuild_object(root, str(s.path("scene")))
         yield _with_truth(record, obj, MeshRaycaster(obj.mesh_vertices, obj.mesh_faces))
 
 

@@ -85,7 +85,8 @@ def test_sgt_reproduces_every_written_grasp_in_a_fresh_process(dataset, tmp_path
     # The peers' --jacquard-output format, at full precision.
     preds.write_text("".join(f"{s.name}\n{';'.join(repr(v) for v in g.as_tuple())}\n" for g in s.grasps))
     out = tmp_path / "outcomes.csv"
-    r = run_cli("sgt", "--dataset", str(dataset), "--predictions", str(preds), "--json", "--out", str(out))
+    r = run_cli("sgt", "--dataset", str(dataset), "--predictions", str(preds), "--json", "--out", str(out),
+                "--resolution-of-predictions", "128")
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
     assert report["trials"] == len(s.grasps)
@@ -93,7 +94,7 @@ def test_sgt_reproduces_every_written_grasp_in_a_fresh_process(dataset, tmp_path
     assert len(out.read_text().splitlines()) == len(s.grasps) + 1
 
 
-def test_sgt_random_rectangles_mostly_fail_and_bad_predictions_are_failures(dataset):
+def test_sgt_random_rectangles_mostly_fail_off_image_fails_unknown_scene_is_unjudged(dataset):
     s = next(iter(JacquardDataset(dataset)))
     rng = np.random.default_rng(0)
     preds = [Prediction(s.name, Grasp(*rng.uniform([0, 0, -90, 5, 3], [127, 127, 90, 20, 8])), i)
@@ -101,10 +102,10 @@ def test_sgt_random_rectangles_mostly_fail_and_bad_predictions_are_failures(data
     preds.append(Prediction("0_nosuchobject", Grasp(10, 10, 0, 10, 5), 20))
     preds.append(Prediction(s.name, Grasp(500, 10, 0, 10, 5), 21))  # outside the image
     report = evaluate_sgt(dataset, preds)
-    assert report.trials == 22
+    assert (report.trials, report.unjudged) == (21, 1)
     assert report.success_rate < 0.3
-    assert report.outcomes[20].reason == "unknown_scene"
-    assert report.outcomes[21].reason == "no_surface"
+    assert report.outcomes[20].reason == "unknown_scene" and not report.outcomes[20].judged
+    assert report.outcomes[21].reason == "no_surface" and report.outcomes[21].judged
 
 
 def test_scene_record_detects_changed_geometry(dataset):
@@ -112,7 +113,7 @@ def test_scene_record_detects_changed_geometry(dataset):
     d = s.scene_info
     d["object"]["hull_hash"] = "0" * 64
     with pytest.raises(DataError, match="hash differs"):
-        SceneRecord.from_dict(d).rebuild_object()
+        SceneRecord.from_dict(d).rebuild_object(dataset)
     with pytest.raises(DataError, match="schema version"):
         SceneRecord.from_dict({**s.scene_info, "version": 99})
 

@@ -139,7 +139,7 @@ def test_multi_body_open_mesh_generates_a_scene(tmp_path):
     assert record.object["longest_side"] == pytest.approx(SIZE)
     assert scene.mask.any() and len(scene.grasps) > 0
     # Settled on the plane: the lowest point of the surface touches it.
-    obj = record.rebuild_object()
+    obj = record.rebuild_object(tmp_path / "out")
     lowest = (obj.mesh_vertices @ record.pose.rotation.T + record.pose.position)[:, 2].min()
     assert abs(lowest) < 2e-3
 

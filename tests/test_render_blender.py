@@ -69,7 +69,7 @@ def scenes(tmp_path_factory) -> list[tuple[SceneRecord, PreparedObject]]:
     found = []
     for path in sorted(out.glob("*/0_*_scene.json")):
         record = SceneRecord.from_dict(json.loads(path.read_text()), str(path))
-        found.append((record, record.rebuild_object()))
+        found.append((record, record.rebuild_object(out)))
     assert found, "no scene was generated"
     return found
 

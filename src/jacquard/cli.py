@@ -202,30 +202,68 @@ def sgt(
     ),
     out: Path | None = typer.Option(None, "--out", help="Write per-grasp outcomes to this CSV."),
     fmt: str | None = typer.Option(None, "--format", help="jacquard, csv or json (default: from content)."),
+    resolution: int | None = typer.Option(
+        None, "--resolution-of-predictions", min=1,
+        help="Image size (px) the predictions were made at; they are rescaled to the dataset's. Default: "
+        "1024 for --jacquard-output files (refused on a dataset of another size), the dataset's for "
+        "CSV/JSON."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Simulated grasp trials: rebuild each scene and run the predicted grasps."""
+    """Simulated grasp trials: rebuild each scene and run the predicted grasps.
+
+    Exit code 2 when some predictions could not be judged (unknown or unrebuildable scenes).
+    """
     from rich.progress import Progress
 
-    from jacquard.predictions import read_predictions
+    from jacquard.predictions import read_prediction_file
     from jacquard.sgt import evaluate_sgt
 
-    preds = read_predictions(predictions, fmt)
+    found = read_prediction_file(predictions, fmt)
     with Progress(console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task("simulated grasp trials", total=len(preds))
-        report = evaluate_sgt(dataset, preds, progress=lambda n: bar.advance(task, n))
+        task = bar.add_task("simulated grasp trials", total=len(found.predictions))
+        report = evaluate_sgt(dataset, found.predictions, lambda n: bar.advance(task, n),
+                              resolution=resolution, assumed_resolution=found.resolution,
+                              source=str(found.path))
     if out is not None:
         report.write_csv(out)
     if as_json:
         typer.echo(json.dumps(report.to_dict()))
-        return
-    t = Table(title=f"SGT on {dataset}")
-    t.add_column("outcome")
-    t.add_column("trials", justify="right")
-    for reason, n in report.reasons().items():
-        t.add_row(reason, str(n))
-    console.print(t)
-    console.print(f"success rate: {report.successes}/{report.trials} = {report.success_rate:.2%}")
+    else:
+        t = Table(title=f"SGT on {dataset}")
+        t.add_column("outcome")
+        t.add_column("trials", justify="right")
+        for reason, n in report.reasons().items():
+            t.add_row(reason, str(n))
+        console.print(t)
+        console.print(f"success rate: {report.successes}/{report.trials} = {report.success_rate:.2%}")
+    if report.unjudged:
+        why = ", ".join(f"{k}: {v}" for k, v in report.unjudged_reasons().items())
+        err_console.print(f"[bold yellow]warning:[/] {report.unjudged} predictions on "
+                          f"{len(report.unjudged_scenes)} scenes could not be judged ({why}); they are left "
+                          "out of the success rate", highlight=False, soft_wrap=True)
+        for scene, message in sorted(report.unjudged_scenes.items())[:5]:
+            err_console.print(f"  {scene}: {message}", highlight=False, soft_wrap=True)
+        raise typer.Exit(2)
+
+
+@app.command()
+def upgrade(
+    root: Path = typer.Argument(..., help="Dataset root whose version-1 scene.json files to upgrade."),
+) -> None:
+    """Make an old dataset self-contained: version-1 scenes get their objects into ROOT/objects.
+
+    Each object is rebuilt from the source its scenes recorded (which must still be reachable) and
+    each scene.json rewritten atomically. Exit code 2 when some scenes could not be upgraded.
+    """
+    from jacquard.upgrade import upgrade_dataset
+
+    report = upgrade_dataset(root)
+    console.print(f"{root}: {report.upgraded} scenes upgraded, {report.current} already current, "
+                  f"{len(report.failed)} failed", highlight=False)
+    for scene, message in sorted(report.failed.items()):
+        console.print(f"  failed: {scene}: {message}", highlight=False, soft_wrap=True)
+    if report.failed:
+        raise typer.Exit(2)
 
 
 def main() -> None:

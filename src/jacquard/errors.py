@@ -18,3 +18,13 @@ class DataError(JacquardError):
         self.reason = message
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+
+class UnknownSceneError(DataError):
+    """A scene the dataset does not have (no ``grasps.txt`` under that name)."""
+
+
+class SceneRebuildError(DataError):
+    """A scene the dataset has but whose simulation cannot be rebuilt: no or a damaged scene record,
+    a missing or damaged object-store entry, or (version-1 scenes) an original source that is gone
+    or changed."""

@@ -35,6 +35,7 @@ from jacquard.render.rig import StereoConfig
 from jacquard.scene import SceneRecord
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose, SettleResult, settle
+from jacquard.store import StoredObject, put_object
 
 
 class RenderSettings(BaseModel):
@@ -167,13 +168,15 @@ def settle_scene(obj: PreparedObject, k: int, config: GenerateConfig) -> tuple[i
 
 
 def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
-                 seeds: dict[str, int], **fields: Any) -> SceneRecord:
-    """The record of scene ``k`` of ``obj`` settled at ``pose``, with its seeded table texture.
+                 seeds: dict[str, int], stored: StoredObject, **fields: Any) -> SceneRecord:
+    """The record of scene ``k`` of ``obj`` (stored at ``stored``) settled at ``pose``, with its
+    seeded table texture.
 
     ``fields`` adds what only some callers have (annotation settings, grasps, stats).
     """
     texture_rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))
-    return SceneRecord(name=scene_name(k, obj.name), object=SceneRecord.object_entry(obj, config.objects),
+    entry = SceneRecord.object_entry(obj, config.objects, stored)
+    return SceneRecord(name=scene_name(k, obj.name), object=entry,
                        pose=pose, camera=camera, physics=config.physics, gripper=config.gripper,
                        trial=config.trial, settle=config.settle, plane_texture=plane_texture(texture_rng),
                        seeds=seeds, **fields)
@@ -210,8 +213,10 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
         outcome.error = "no successful grasp"
         return outcome
 
+    # The object goes into the dataset's store before any scene names it.
+    stored = put_object(out, obj)
     record = scene_record(obj, k, result.pose, camera, config,
-                          {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
+                          {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed}, stored,
                           annotation=config.annotation.model_dump(mode="json"), settling=result.to_dict(),
                           grasps=ann.pose_records(), stats=ann.stats)
     images: dict[str, np.ndarray] = {}

@@ -119,6 +119,11 @@ class Grasp:
             self.jaw * factor,
         )
 
+    def resized(self, factor: float) -> Grasp:
+        """The same rectangle in the image resized by ``factor`` (pixel centres at integers:
+        ``x' = (x + ½)·factor − ½``), e.g. ``dataset_px / predictions_px``."""
+        return self.scaled(factor, (-0.5, -0.5))
+
     def flipped_horizontal(self, width: int) -> Grasp:
         """Mirror left-right in an image ``width`` pixels wide (pixel centres at integers)."""
         return replace(self, x=(width - 1) - self.x, theta=normalize_angle(180.0 - self.theta))

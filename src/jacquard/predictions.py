@@ -10,6 +10,10 @@ Three formats, picked by content (or by the file suffix when given):
   of ``[x, y, theta, opening, jaw]`` rows.
 
 Scene names may carry a path or a file suffix (``.../0_abc_RGB.png``); they are reduced to ``<k>_<objid>``.
+
+Coordinates of the ``jacquard`` format are at :data:`PEER_RESOLUTION` px whatever the images'
+size (the peers scale their output to real Jacquard's 1024 px); CSV and JSON rows are in the
+dataset's own pixels unless the reader is told otherwise (:attr:`PredictionFile.resolution`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from jacquard.formats.jacquard import SCENE_FILES
 from jacquard.grasp import Grasp
 from jacquard.io import read_text, write_text_atomic
 
+PEER_RESOLUTION = 1024  # the pixel scale of the peers' --jacquard-output
 _SCENE = re.compile(r"^\d+_[^;,\s]+$")
 FIELDS = ("x", "y", "theta", "opening", "jaw")
 
@@ -37,6 +42,15 @@ class Prediction:
     scene: str
     grasp: Grasp
     index: int  # position in the file, for reporting
+
+
+@dataclass(frozen=True)
+class PredictionFile:
+    """A file's predictions and the image size in px its format puts them at (None: the dataset's)."""
+
+    path: Path
+    predictions: list[Prediction]
+    resolution: int | None
 
 
 def clean_scene_name(raw: str) -> str:
@@ -118,25 +132,33 @@ def parse_json(text: str, path: Path) -> list[Prediction]:
     return out
 
 
-def read_predictions(path: str | Path, fmt: str | None = None) -> list[Prediction]:
-    """Predictions from a file in any of the module's formats (``fmt`` forces one)."""
+def detect_format(path: Path, text: str) -> str:
+    """The format of a predictions file: ``json``, ``csv`` or ``jacquard``, from suffix and content."""
+    stripped = text.lstrip()
+    if path.suffix.lower() == ".json" or stripped[:1] in ("[", "{"):
+        return "json"
+    if path.suffix.lower() == ".csv" or stripped.split("\n", 1)[0].startswith("scene,"):
+        return "csv"
+    return "jacquard"
+
+
+def read_prediction_file(path: str | Path, fmt: str | None = None) -> PredictionFile:
+    """Predictions from a file in any of the module's formats (``fmt`` forces one), with their scale."""
     path = Path(path)
     text = read_text(path)
-    if fmt is None:
-        stripped = text.lstrip()
-        if path.suffix.lower() == ".json" or stripped[:1] in ("[", "{"):
-            fmt = "json"
-        elif path.suffix.lower() == ".csv" or stripped.split("\n", 1)[0].startswith("scene,"):
-            fmt = "csv"
-        else:
-            fmt = "jacquard"
+    fmt = fmt or detect_format(path, text)
     parsers = {"jacquard": parse_jacquard_output, "csv": parse_csv, "json": parse_json}
     if fmt not in parsers:
         raise ValueError(f"unknown prediction format {fmt!r}; choose from {sorted(parsers)}")
     preds = parsers[fmt](text, path)
     if not preds:
         raise DataError(path, "no predictions in the file")
-    return preds
+    return PredictionFile(path, preds, PEER_RESOLUTION if fmt == "jacquard" else None)
+
+
+def read_predictions(path: str | Path, fmt: str | None = None) -> list[Prediction]:
+    """Predictions from a file in any of the module's formats (``fmt`` forces one)."""
+    return read_prediction_file(path, fmt).predictions
 
 
 def write_jacquard_output(predictions: list[Prediction], path: str | Path) -> None:

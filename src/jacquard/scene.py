@@ -1,13 +1,15 @@
 """The scene record (``<k>_<objid>_scene.json``): everything needed to rebuild a scene exactly.
 
-The renderer and the simulator never talk to each other: both read this record. SGT rebuilds the
-object from ``object.ref`` with the recorded ``longest_side``, checks that the collision hulls hash
-to ``object.hull_hash`` (so it simulates the very geometry the labels were made with), puts it at
-``pose`` and runs the recorded ``physics``/``gripper``/``trial`` script.
+The renderer and the simulator never talk to each other: both read this record. SGT reads the
+object from the dataset's object store (``object.store``: ``path`` relative to the dataset root and
+``hash``, :mod:`jacquard.store`), checks that its collision hulls hash to ``object.hull_hash`` (so it
+simulates the very geometry the labels were made with), puts it at ``pose`` and runs the recorded
+``physics``/``gripper``/``trial`` script. Nothing outside the dataset folder is needed.
 
-Schema version 1, keys:
+Schema version 2, keys:
 
-``schema``, ``version``, ``name`` (``<k>_<objid>``), ``object`` (``id``, ``ref``, ``source``,
+``schema``, ``version``, ``name`` (``<k>_<objid>``), ``object`` (``store``, ``id``, ``ref`` and
+``source`` (where the object came from: provenance, not needed to rebuild it), ``config``,
 ``hull_hash``, ``longest_side``, ``size`` (the size law, redraws, whether it fits the gripper),
 ``graspable_width_m``, ``decomposition`` (method, fallback), ``scale``, ``mass``, ``inertia``),
 ``pose`` (com position and quaternion w, x, y, z), ``camera`` (``Camera.to_dict``), ``physics``,
@@ -16,25 +18,32 @@ Schema version 1, keys:
 (how the drop came to rest: simulated time, steps, whether damping was needed and from when), ``seeds``,
 ``versions`` (package versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it
 was tried with) and ``stats`` (candidates, trials, rejections, successes).
+
+Version 1 had no ``object.store``: its object is rebuilt from ``object.ref`` (the original mesh,
+decomposed through the user's hull cache), so it only loads where that source still is;
+``jacquard upgrade ROOT`` (:mod:`jacquard.upgrade`) rewrites such scenes to version 2.
 """
 
 from __future__ import annotations
 
 import platform
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.errors import DataError
+from jacquard.errors import DataError, JacquardError, SceneRebuildError
 from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose
+from jacquard.store import StoredObject, load_object
 
 SCHEMA = "jacquard.scene"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 def package_versions() -> dict[str, str]:
@@ -69,10 +78,12 @@ class SceneRecord:
     versions: dict[str, str] = field(default_factory=package_versions)
     grasps: list[dict[str, Any]] = field(default_factory=list)
     stats: dict[str, Any] = field(default_factory=dict)
+    version: int = SCHEMA_VERSION
 
     @staticmethod
-    def object_entry(obj: PreparedObject, config: ObjectConfig) -> dict[str, Any]:
+    def object_entry(obj: PreparedObject, config: ObjectConfig, stored: StoredObject) -> dict[str, Any]:
         return {
+            "store": stored.to_dict(),
             "config": config.model_dump(mode="json", exclude={"cache_dir"}),
             "id": obj.name,
             "ref": obj.extra["ref"],
@@ -90,7 +101,7 @@ class SceneRecord:
     def to_dict(self) -> dict[str, Any]:
         return {
             "schema": SCHEMA,
-            "version": SCHEMA_VERSION,
+            "version": self.version,
             "name": self.name,
             "object": self.object,
             "pose": self.pose.to_dict(),
@@ -112,11 +123,15 @@ class SceneRecord:
     def from_dict(cls, d: dict[str, Any], path: str = "<scene>") -> SceneRecord:
         if d.get("schema") != SCHEMA:
             raise DataError(path, f"not a jacquard scene file (schema {d.get('schema')!r})")
-        if d.get("version") != SCHEMA_VERSION:
-            raise DataError(path, f"scene schema version {d.get('version')!r} is not supported "
-                                  f"(this jacquard reads version {SCHEMA_VERSION})")
+        version = d.get("version")
+        if version not in READABLE_VERSIONS:
+            raise DataError(path, f"scene schema version {version!r} is not supported "
+                                  f"(this jacquard reads versions {', '.join(map(str, READABLE_VERSIONS))})")
         try:
+            if version >= 2:
+                StoredObject.from_dict(d["object"]["store"])
             return cls(
+                version=version,
                 name=d["name"],
                 object=d["object"],
                 pose=ObjectPose.from_dict(d["pose"]),
@@ -136,12 +151,42 @@ class SceneRecord:
         except (KeyError, TypeError, ValueError) as e:
             raise DataError(path, f"invalid scene file ({type(e).__name__}: {e})") from None
 
-    def rebuild_object(self, cache_dir: str | None = None, path: str = "<scene>") -> PreparedObject:
-        """The recorded object, rebuilt from its source and checked against the recorded hulls."""
+    @property
+    def stored(self) -> StoredObject | None:
+        """The object's store entry (None for a version-1 record)."""
+        return StoredObject.from_dict(self.object["store"]) if "store" in self.object else None
+
+    def rebuild_object(self, root: str | Path, path: str = "<scene>") -> PreparedObject:
+        """The recorded object, from the object store of the dataset at ``root``.
+
+        A version-1 record has no store entry: its object is rebuilt from its original source
+        (:meth:`rebuild_from_source`). Raises :class:`SceneRebuildError` when it cannot be.
+        """
+        stored = self.stored
+        if stored is None:
+            try:
+                return self.rebuild_from_source(path=path)
+            except JacquardError as e:
+                raise SceneRebuildError(path, f"version-1 scene: its object is rebuilt from its original "
+                                              f"source, which failed ({e}); once the source is reachable, "
+                                              f"`jacquard upgrade {root}` makes the dataset "
+                                              "self-contained") from e
+        obj = load_object(root, stored, path)
+        if obj.hull_hash != self.object["hull_hash"]:
+            raise SceneRebuildError(path, f"the object store entry {stored.path} does not have the collision "
+                                          "hulls the scene was made with (hash differs)")
+        return obj
+
+    def rebuild_from_source(self, cache_dir: str | None = None, path: str = "<scene>") -> PreparedObject:
+        """The recorded object rebuilt from its original source (through the hull cache), checked
+        against the recorded hulls: what a version-1 record needs, and what upgrading it reads."""
         ref = ObjectRef.from_dict(self.object["ref"])
         config = ObjectConfig.model_validate({**self.object.get("config", {}), "cache_dir": cache_dir})
         obj = prepare_object(ref, config=config, longest_side=float(self.object["longest_side"]))
         if obj.hull_hash != self.object["hull_hash"]:
-            raise DataError(path, f"object {ref.source} no longer has the collision hulls the scene was "
-                                  "made with (hash differs): the mesh or the decomposition changed")
+            raise SceneRebuildError(path, f"object {ref.source} no longer has the collision hulls the scene "
+                                          "was made with (hash differs): the mesh or its decomposition "
+                                          "changed")
+        if self.object.get("size") is not None:  # how the size was drawn, not "given" as here
+            obj.extra["size"] = self.object["size"]
         return obj

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -15,6 +16,8 @@ class PreparedObject:
     pieces (vertex arrays) used for collision; ``mesh_vertices``/``mesh_faces`` are the visual
     surface used for ray casting and rendering. ``com`` and ``inertia`` (3×3, about the centre of
     mass, object axes) come from the visual mesh (or the hulls when the mesh is not watertight).
+    ``visual`` is the renderer's surface (``render.textures.VisualMesh``) when the object was read
+    from a dataset's object store; None: the renderer reads it from the source.
     """
 
     name: str
@@ -28,6 +31,7 @@ class PreparedObject:
     inertia: np.ndarray
     hull_hash: str
     extra: dict = field(default_factory=dict)
+    visual: Any = None
 
     @property
     def extents(self) -> np.ndarray:

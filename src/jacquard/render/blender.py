@@ -312,14 +312,13 @@ class BlenderRenderer:
             raise RenderError(scene, "this BlenderRenderer is closed (a newer one replaced it?)")
 
     # --- public rendering -------------------------------------------------------------------------
-    def render(self, record: SceneRecord, obj: PreparedObject | None = None,
+    def render(self, record: SceneRecord, obj: PreparedObject,
                resolution: int | None = None, samples: int | None = None) -> RenderResult:
         """RGB (denoised), planar depth and object mask of a scene, at ``resolution`` px if given."""
         self._check_open(record.name)
         seconds: dict[str, float] = {}
         try:
             t0 = time.perf_counter()
-            obj = obj if obj is not None else record.rebuild_object()
             camera = _camera_at(record.camera, resolution)
             look = looks.draw_look(render_seed(record))
             self._set_object(record, obj, look)
@@ -341,7 +340,7 @@ class BlenderRenderer:
             seconds=seconds,
         )
 
-    def render_ir(self, record: SceneRecord, obj: PreparedObject | None,
+    def render_ir(self, record: SceneRecord, obj: PreparedObject,
                   cameras: tuple[Camera, Camera], projector_position: np.ndarray,
                   projector_rotation: np.ndarray, pattern: np.ndarray, fov_deg: float, power: float,
                   samples: int = 4, ambient: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -359,7 +358,6 @@ class BlenderRenderer:
         """
         self._check_open(record.name)
         try:
-            obj = obj if obj is not None else record.rebuild_object()
             look = looks.draw_look(render_seed(record))
             self._set_object(record, obj, look)
             self._set_ir_state(record, projector_position, projector_rotation, pattern, fov_deg, power,
@@ -376,7 +374,7 @@ class BlenderRenderer:
             raise RenderError(record.name, f"IR: {type(exc).__name__}: {exc}") from exc
         return images[0], images[1]
 
-    def render_ir_pair(self, record: SceneRecord, obj: PreparedObject | None = None,
+    def render_ir_pair(self, record: SceneRecord, obj: PreparedObject,
                        stereo: StereoConfig | None = None, pattern: np.ndarray | None = None,
                        resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`render_ir` with the rig of ``stereo`` around the scene camera (pattern seed 0)."""

@@ -1,5 +1,8 @@
 """Re-render existing scenes from their ``scene.json`` (``jacquard render``).
 
+The object comes from the dataset's object store (a version-1 scene: from its original source);
+a scene written into another root takes its store entry along.
+
 At the scene's own resolution only the RGB image and stereo depth are rewritten in place (or the
 whole scene is written into another root). At another resolution a complete scene is written into
 another root: perfect depth and mask ray cast again, grasp rectangles rescaled, the scene record's
@@ -22,12 +25,7 @@ from jacquard.formats.jacquard import open_scene, write_scene
 from jacquard.grasp import Grasp
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import SceneRecord
-
-
-def rescale_grasp(g: Grasp, factor: float) -> Grasp:
-    """The same rectangle at another resolution (pixel centres at integers: x' = (x + ½)·f − ½)."""
-    s = g.scaled(factor)
-    return replace(s, x=(g.x + 0.5) * factor - 0.5, y=(g.y + 0.5) * factor - 0.5)
+from jacquard.store import copy_object
 
 
 def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None = None,
@@ -37,14 +35,15 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
 
     scene = open_scene(scene_json)
     record = SceneRecord.from_dict(scene.scene_info, str(scene.path("scene")))
-    obj = record.rebuild_object(path=str(scene.path("scene")))
+    source_root = scene.folder.parent
+    obj = record.rebuild_object(source_root, str(scene.path("scene")))
     width = record.camera.width
     resolution = resolution or width
     same_size = resolution == width
     if not same_size and out_root is None:
         raise DataError(scene.path("scene"), f"rendering at {resolution} px instead of {width} px "
                                              "changes every file: give an output root (--out)")
-    root = Path(out_root) if out_root is not None else scene.folder.parent
+    root = Path(out_root) if out_root is not None else source_root
     raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
     if same_size:
         depth, mask, grasps = scene.perfect_depth, scene.mask, scene.grasps
@@ -52,10 +51,12 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
         record = replace(record, camera=record.camera.with_resolution(resolution))
         depth, mask = raycaster.render(record.camera, (record.pose.position, record.pose.quaternion))
         factor = resolution / width
-        grasps = [Grasp(*np.round(rescale_grasp(g, factor).as_tuple(), 5)) for g in scene.grasps]
+        grasps = [Grasp(*np.round(g.resized(factor).as_tuple(), 5)) for g in scene.grasps]
     images = render_images(record, obj, raycaster, mask, settings, {})
     if same_size and root.resolve() == scene.folder.parent.resolve():  # in place: the rest is unchanged
         return write_scene(root, scene.obj_id, scene.k, **images).prefix
+    if record.stored is not None:  # the other root gets the object too: it stays self-contained
+        copy_object(source_root, record.stored, root)
     written = write_scene(root, scene.obj_id, scene.k, perfect_depth=depth, mask=mask, grasps=grasps,
                           scene_info=json.loads(json.dumps(record.to_dict())), **images)
     return written.prefix

@@ -83,19 +83,36 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def visual_mesh(ref: ObjectRef, obj: PreparedObject) -> VisualMesh:
     """The object's surface with the source's visuals when it has any, else bare geometry.
 
-    Bare geometry (built-ins, meshes without visuals, a source that no longer matches the prepared
-    frame) has one material marked ``fallback``.
+    An object read from a dataset's object store brings its surface along (``obj.visual``) and its
+    source is not read. Bare geometry (built-ins, meshes without visuals, a source that no longer
+    matches the prepared frame) has one material marked ``fallback``.
     """
-    visual = None
-    if ref.kind != "builtin" and ref.path is not None:
-        try:
-            visual = _load_source_visuals(ref, obj)
-        except Exception as exc:  # visuals are optional: geometry still renders
-            _warn(f"{ref.source}: cannot read the mesh's materials ({type(exc).__name__}: {exc}); "
-                  "rendering with a fallback material")
-    if visual is None:
-        visual = VisualMesh(np.asarray(obj.mesh_vertices, float), np.asarray(obj.mesh_faces),
-                            [SurfaceMaterial("fallback", fallback=True)])
+    if obj.visual is not None:
+        return obj.visual
+    return with_normals(source_visuals(ref, obj) or geometry_visual(obj))
+
+
+def source_visuals(ref: ObjectRef, obj: PreparedObject) -> VisualMesh | None:
+    """The source file's surface with its visuals in the object frame (no shading normals), or
+    None where it brings nothing beyond the geometry (built-ins, unreadable visuals)."""
+    if ref.kind == "builtin" or ref.path is None:
+        return None
+    try:
+        return _load_source_visuals(ref, obj)
+    except Exception as exc:  # visuals are optional: geometry still renders
+        _warn(f"{ref.source}: cannot read the mesh's materials ({type(exc).__name__}: {exc}); "
+              "rendering with a fallback material")
+    return None
+
+
+def geometry_visual(obj: PreparedObject) -> VisualMesh:
+    """The prepared geometry with the renderer's drawn material (no shading normals)."""
+    return VisualMesh(np.asarray(obj.mesh_vertices, float), np.asarray(obj.mesh_faces),
+                      [SurfaceMaterial("fallback", fallback=True)])
+
+
+def with_normals(visual: VisualMesh) -> VisualMesh:
+    """``visual`` with its per-corner shading normals computed (:func:`corner_normals`)."""
     visual.corner_normals = corner_normals(visual.vertices, visual.faces)
     return visual
 
