@@ -175,13 +175,17 @@ def test_timeout_is_retried_by_every_run_and_counted(tmp_path: Path) -> None:
 
 
 def test_generated_files_are_0644(geometry_only: Path) -> None:
-    """Under the default umask 022 every file of a dataset (card and manifest too) is rw-r--r--."""
+    """Under the default umask 022 every file of a dataset (card, manifest and object store too) is
+    rw-r--r--, and its folders rwxr-xr-x."""
     umask = os.umask(0)
     os.umask(umask)
     files = [p for p in geometry_only.rglob("*") if p.is_file()]
+    stored = [p for p in files if p.relative_to(geometry_only).parts[0] == "objects"]
     assert {p.name for p in geometry_only.iterdir()} >= {CARD, MANIFEST}
-    assert len(files) == 6 and not [p for p in files if p.name.startswith(".")]
+    assert len(files) - len(stored) == 6 and stored and not [p for p in files if p.name.startswith(".")]
     modes = {stat.S_IMODE(p.stat().st_mode) for p in files}
     assert modes == {0o666 & ~umask}
+    folders = {stat.S_IMODE(p.stat().st_mode) for p in geometry_only.rglob("*") if p.is_dir()}
+    assert folders == {0o777 & ~umask}
     if umask == 0o022:
         assert modes == {0o644}
