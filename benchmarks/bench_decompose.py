@@ -44,26 +44,24 @@ import numpy as np
 import trimesh
 
 from jacquard.annotate.annotate import grasp_pose
-from jacquard.annotate.sampler import SamplerConfig, draw_candidates
+from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, derive_seed, prepare_scene_object, settle_scene
-from jacquard.objects import ObjectConfig, ObjectError, load_raw, resolve_objects
-from jacquard.objects.decompose import (
+from jacquard.config import (
     COARSE_COACD,
     DEFAULT_COACD,
     FINE_COACD,
     OLD_COACD,
     CoacdParams,
     DecompositionConfig,
-    clean_hulls,
-    coverage,
-    decompose_mesh,
-    hull_hash,
-    mesh_hash,
-    run_coacd,
+    GenerateConfig,
+    SamplerConfig,
 )
+from jacquard.generate import prepare_scene_object, settle_scene
+from jacquard.objects import ObjectConfig, ObjectError, load_raw, resolve_objects
+from jacquard.objects.decompose import clean_hulls, coverage, decompose_mesh, hull_hash, mesh_hash, run_coacd
 from jacquard.objects.normalize import canonical_frame
 from jacquard.raycast import MeshRaycaster
+from jacquard.seeds import derive_seed
 from jacquard.sim.trial import SceneState, run_trials
 
 SETTINGS: dict[str, CoacdParams] = {"default": DEFAULT_COACD, "coarse": COARSE_COACD, "fine": FINE_COACD,

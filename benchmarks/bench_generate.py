@@ -48,11 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.cpus import process_cpu_count, process_cpus
-from jacquard.generate import GenerateConfig, GenerateSummary, prepare_scene_object, settle_scene
+from jacquard.generate import GenerateSummary, prepare_scene_object, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.run import generate_dataset
 from jacquard.raycast import MeshRaycaster

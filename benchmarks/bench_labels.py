@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from jacquard.annotate.sampler import SamplerConfig, sample_uniform
+from jacquard.annotate.sampler import sample_uniform
+from jacquard.config import SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.pipeline.manifest import MANIFEST
 from jacquard.predictions import Prediction

@@ -29,12 +29,13 @@ import numpy as np
 from PIL import Image
 
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, prepare_scene_object, scene_record, settle_scene
+from jacquard.config import GenerateConfig, RenderConfig, StereoConfig
+from jacquard.generate import prepare_scene_object, scene_record, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
-from jacquard.render.blender import BlenderRenderer, RenderConfig
-from jacquard.render.rig import StereoConfig, dot_pattern
+from jacquard.render.blender import BlenderRenderer
+from jacquard.render.rig import dot_pattern
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
 

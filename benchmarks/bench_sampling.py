@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig, prepare_scene_object, settle_scene
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.generate import prepare_scene_object, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.raycast import MeshRaycaster
 

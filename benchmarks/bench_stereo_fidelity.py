@@ -31,14 +31,15 @@ from pathlib import Path
 import numpy as np
 
 from jacquard.camera import jacquard_camera
+from jacquard.config import GenerateConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, scene_name
-from jacquard.generate import GenerateConfig, derive_seed, prepare_scene_object, scene_record, settle_scene
+from jacquard.generate import prepare_scene_object, scene_record, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
-from jacquard.render.rig import StereoConfig
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
+from jacquard.seeds import derive_seed
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
 FIGURES = ("invalid_image_%", "invalid_object_%", "mae_image_mm", "mae_object_mm")

@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
+from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.script import Outcome, TrialScript

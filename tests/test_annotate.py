@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jacquard.annotate.annotate import AnnotationConfig, annotate_scene, grasp_pose
+from jacquard.annotate.annotate import annotate_scene, grasp_pose
 from jacquard.annotate.dedup import deduplicate
-from jacquard.annotate.sampler import SamplerConfig, draw_candidates
+from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.generate import GenerateConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.grasp import Grasp
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.raycast import MeshRaycaster

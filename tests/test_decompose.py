@@ -10,16 +10,10 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
+from jacquard.config import CoacdParams, DecompositionConfig
 from jacquard.objects import ObjectConfig, decompose_mesh, prepare_object, resolve_objects
 from jacquard.objects import decompose as decompose_module
-from jacquard.objects.decompose import (
-    CoacdParams,
-    DecompositionConfig,
-    DecompositionTimeout,
-    clean_hulls,
-    default_cache_dir,
-    is_convex,
-)
+from jacquard.objects.decompose import DecompositionTimeout, clean_hulls, default_cache_dir, is_convex
 
 # Tiny CoACD settings: an L of two boxes decomposes in ~0.1 s plus ~0.3 s of interpreter start.
 FAST = CoacdParams(resolution=500, mcts_iterations=30, mcts_nodes=10, preprocess_resolution=20)

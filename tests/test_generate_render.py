@@ -5,10 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, generate
+from jacquard.generate import generate
 
 from .conftest import peer_load
 from .test_generate_sgt import run_cli

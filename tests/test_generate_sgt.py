@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.errors import DataError
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, derive_seed, generate
+from jacquard.generate import generate
 from jacquard.grasp import Grasp
 from jacquard.predictions import Prediction
 from jacquard.scene import SceneRecord
+from jacquard.seeds import derive_seed
 from jacquard.sgt import evaluate_sgt
 
 SMALL = ["--resolution", "128", "--candidates", "60", "--scenes-per-object", "1", "--seed", "0"]

@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
+from jacquard.config import CoacdParams, DecompositionConfig
 from jacquard.errors import JacquardError
 from jacquard.objects import (
     DEFAULT_BUILTIN_COUNT,
@@ -28,7 +29,6 @@ from jacquard.objects import (
     read_catalogue,
     resolve_objects,
 )
-from jacquard.objects.decompose import CoacdParams, DecompositionConfig
 
 # Small CoACD settings: a tiny mesh decomposes in well under a second.
 FAST = {"decomposition": DecompositionConfig(

@@ -11,15 +11,14 @@ from jacquard.annotate.openings import (
     KIND_OFF,
     KIND_ON,
     REAL_RATIO_QUANTILES,
-    OpeningLaw,
     closing_width_px,
     closing_widths,
     opening_figures,
 )
-from jacquard.annotate.sampler import SamplerConfig, sample_candidates
+from jacquard.annotate.sampler import sample_candidates
 from jacquard.camera import jacquard_camera
+from jacquard.config import GripperConfig, OpeningLaw, PhysicsConfig, SamplerConfig, TrialConfig
 from jacquard.grasp import Grasp
-from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose
 from jacquard.sim.testing import box
 from jacquard.sim.trial import SceneState, run_trials, simulator_for

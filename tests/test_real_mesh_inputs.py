@@ -14,12 +14,11 @@ import pytest
 import trimesh
 from PIL import Image
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, ObjectConfig, SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, generate
+from jacquard.generate import generate
 from jacquard.objects.mesh import load_mesh
-from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
+from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.render.textures import TextureWarning, find_texture, map_file_name, visual_mesh
 from jacquard.scene import SceneRecord
 

@@ -13,12 +13,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.config import AnnotationConfig, DecompositionConfig, GenerateConfig, ObjectConfig, SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, generate
-from jacquard.objects.decompose import DecompositionConfig
-from jacquard.objects.source import ObjectConfig
+from jacquard.generate import generate
 from jacquard.pipeline.card import CARD, read_card
 from jacquard.pipeline.manifest import MANIFEST, read_manifest
 from jacquard.pipeline.settings import SettingsMismatch, output_settings, settings_hash

@@ -1,15 +1,10 @@
 import numpy as np
 import pytest
 
-from jacquard.annotate.dedup import DedupConfig, deduplicate
-from jacquard.annotate.sampler import (
-    SamplerConfig,
-    edge_pairs,
-    probability_map,
-    sample_candidates,
-    sample_uniform,
-)
+from jacquard.annotate.dedup import deduplicate
+from jacquard.annotate.sampler import edge_pairs, probability_map, sample_candidates, sample_uniform
 from jacquard.camera import jacquard_camera
+from jacquard.config import DedupConfig, SamplerConfig
 from jacquard.grasp import Grasp, angle_difference
 
 

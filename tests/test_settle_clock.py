@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 
-from jacquard.generate import GenerateConfig, prepare_scene_object
+from jacquard.config import GenerateConfig, SettleConfig
+from jacquard.generate import prepare_scene_object
 from jacquard.objects.source import resolve_objects
-from jacquard.sim.config import SettleConfig
 from jacquard.sim.settle import SettleResult, settle
 from tests.test_sim import weeble
 

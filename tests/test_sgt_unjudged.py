@@ -12,11 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.errors import DataError, SceneRebuildError, UnknownSceneError
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, generate
+from jacquard.generate import generate
 from jacquard.predictions import Prediction
 from jacquard.sgt import evaluate_sgt, load_scene
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from jacquard.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import ModelError, build_model
 from jacquard.sim.script import Outcome, Schedule

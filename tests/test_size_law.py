@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from jacquard.config import SizeRule
 from jacquard.objects import ObjectConfig, ObjectError, prepare_object, resolve_objects
-from jacquard.objects.normalize import SizeRule, draw_size, graspable_width
+from jacquard.objects.normalize import draw_size, graspable_width
 from jacquard.stats import dataset_stats
 from jacquard.yields import REAL_JACQUARD
 

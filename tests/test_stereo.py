@@ -14,10 +14,11 @@ import pytest
 import trimesh
 
 from jacquard.camera import Camera, jacquard_camera
+from jacquard.config import GripperConfig, PhysicsConfig, SettleConfig, SGMConfig, StereoConfig, TrialConfig
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster, pose_matrix
 from jacquard.render.ir_raycast import first_hits, projector_pattern, render_ir_pair
-from jacquard.render.rig import SGMConfig, StereoConfig, dot_pattern, ir_cameras, projector_pose
+from jacquard.render.rig import dot_pattern, ir_cameras, projector_pose
 from jacquard.render.stereo import (
     disparity_range,
     fill_holes,
@@ -28,7 +29,6 @@ from jacquard.render.stereo import (
     stereo_seed,
 )
 from jacquard.scene import SceneRecord
-from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose
 
 RES = 256

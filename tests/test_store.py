@@ -17,8 +17,9 @@ import pytest
 import trimesh
 from PIL import Image
 
+from jacquard.config import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import GenerateConfig, prepare_scene_object
+from jacquard.generate import prepare_scene_object
 from jacquard.objects.source import resolve_objects
 from jacquard.predictions import Prediction
 from jacquard.render.textures import source_visuals
@@ -230,7 +231,8 @@ def test_rerender_draws_the_stored_surface_without_the_source(made, tmp_path, mo
     """`jacquard render` from the store: the OBJ's texture is drawn though the mesh is gone."""
     import warnings
 
-    from jacquard.generate import RenderSettings, render_images
+    from jacquard.config import RenderSettings
+    from jacquard.generate import render_images
     from jacquard.raycast import MeshRaycaster
     from jacquard.render.rerender import rerender_scene
     from jacquard.render.textures import TextureWarning

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.sim.script import Outcome, Schedule
 from jacquard.sim.testing import bench, box, on_plane, ring
 from jacquard.sim.trial import GraspSimulator, SceneState, TrialResult, run_trials

@@ -11,10 +11,9 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
-from jacquard.annotate.annotate import AnnotationConfig
-from jacquard.annotate.sampler import SamplerConfig
 from jacquard.cli import app
-from jacquard.generate import GenerateConfig, generate
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.generate import generate
 from jacquard.pipeline.card import read_card
 from jacquard.stats import dataset_stats
 from jacquard.yields import FAILED, LABELLED, UNGRASPABLE, object_status, yield_figures

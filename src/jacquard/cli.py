@@ -148,7 +148,7 @@ def generate(
     Re-running the same command resumes: finished scenes are skipped. A bug in the code stops the run
     with its traceback (exit code 3); a worker that dies costs only its scene (``crashed``).
     """
-    from jacquard.generate import GenerateConfig
+    from jacquard.config import GenerateConfig
     from jacquard.generate import generate as run
     from jacquard.pipeline.executors import default_workers
     from jacquard.pipeline.failures import EXIT_BUG, RunStopped
@@ -194,7 +194,7 @@ def render(
     """Re-render existing scenes (RGB and stereo depth) from their scene.json."""
     from rich.progress import track
 
-    from jacquard.generate import GenerateConfig
+    from jacquard.config import GenerateConfig
     from jacquard.render.rerender import rerender_scene
 
     settings = GenerateConfig.load(config_file, {

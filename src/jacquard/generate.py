@@ -13,100 +13,31 @@ depend on which other objects or scenes are generated, nor on their order or wor
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
+from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import Camera, jacquard_camera
-from jacquard.errors import DataError, JacquardError
+from jacquard.config import (
+    GenerateConfig,
+    RenderConfig,
+    RenderSettings,
+)
+from jacquard.errors import JacquardError
 from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
-from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
+from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
-from jacquard.render.blender import RenderConfig
-from jacquard.render.rig import StereoConfig
 from jacquard.scene import SceneRecord
-from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
+from jacquard.seeds import derive_seed
 from jacquard.sim.settle import ObjectPose, SettleResult, settle
 from jacquard.store import StoredObject, put_object
-
-
-class RenderSettings(BaseModel):
-    """Rendering stage: Blender RGB and the active-stereo depth."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    enabled: bool = Field(True, description="False: geometry only (no RGB, no stereo depth)")
-    blender: RenderConfig = Field(default_factory=RenderConfig)
-    stereo: StereoConfig = Field(default_factory=StereoConfig)
-    ir: Literal["raycast", "blender"] = Field("raycast", description="how the IR pair is rendered")
-    min_mask_iou: float = Field(0.9, ge=0, le=1, description="render vs geometry mask agreement")
-
-
-class GenerateConfig(BaseModel):
-    """Every setting of every stage; saved with the dataset."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    seed: int = 0
-    scenes_per_object: int = Field(5, ge=1)
-    resolution: int = Field(1024, ge=16, description="image width and height, px")
-    objects: ObjectConfig = Field(default_factory=ObjectConfig)
-    physics: PhysicsConfig = Field(default_factory=PhysicsConfig)
-    settle: SettleConfig = Field(default_factory=SettleConfig)
-    gripper: GripperConfig = Field(default_factory=GripperConfig)
-    trial: TrialConfig = Field(default_factory=TrialConfig)
-    annotation: AnnotationConfig = Field(default_factory=AnnotationConfig)
-    render: RenderSettings = Field(default_factory=RenderSettings)
-
-    @classmethod
-    def load(cls, path: str | Path | None = None, overrides: dict | None = None) -> GenerateConfig:
-        """Settings from a TOML file (any subset, nested by stage), then non-None ``overrides``."""
-        import tomllib
-
-        data: dict = {}
-        if path is not None:
-            try:
-                data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-            except FileNotFoundError:
-                raise DataError(path, "file is missing") from None
-            except tomllib.TOMLDecodeError as e:
-                raise DataError(path, f"invalid TOML ({e})") from None
-        merged = _merge(data, overrides or {})
-        try:
-            return cls.model_validate(merged)
-        except ValidationError as e:
-            where = path if path is not None else "<options>"
-            first = e.errors()[0]
-            loc = ".".join(str(x) for x in first["loc"])
-            raise DataError(where, f"bad setting {loc}: {first['msg']}") from None
-
-
-def _merge(base: dict, overrides: dict) -> dict:
-    """Deep-merge ``overrides`` into ``base``, skipping None values (options not given)."""
-    out = dict(base)
-    for key, value in overrides.items():
-        if isinstance(value, dict):
-            sub = _merge(out.get(key, {}) if isinstance(out.get(key), dict) else {}, value)
-            if sub:
-                out[key] = sub
-        elif value is not None:
-            out[key] = value
-    return out
-
-
-def derive_seed(seed: int, *parts: object) -> int:
-    """A 63-bit seed from the global seed and names (stable across runs, processes and platforms)."""
-    text = "\x1f".join([str(seed), *map(str, parts)])
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
 
 
 @dataclass

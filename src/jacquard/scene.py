@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from jacquard.camera import Camera
+from jacquard.config import GripperConfig, ObjectConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.errors import DataError, JacquardError, SceneRebuildError
-from jacquard.objects.source import ObjectConfig, ObjectRef, prepare_object
+from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose
 from jacquard.store import StoredObject, load_object
 

@@ -12,33 +12,20 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
-from jacquard.annotate.dedup import DedupConfig, KeptGrasps
-from jacquard.annotate.sampler import SamplerConfig, draw_candidates
+from jacquard.annotate.dedup import KeptGrasps
+from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
+from jacquard.config import (
+    AnnotationConfig,
+    GripperConfig,
+    PhysicsConfig,
+    TrialConfig,
+)
 from jacquard.grasp import Grasp, GraspPose
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.sim.settle import ObjectPose
 from jacquard.sim.trial import SceneState, run_trials
-
-
-class AnnotationConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    sampler: SamplerConfig = Field(default_factory=SamplerConfig)
-    dedup: DedupConfig = Field(default_factory=DedupConfig)
-    first_jaw_m: float = Field(0.02, gt=0, description="jaw size of pass 1 (the paper's 2 cm)")
-    chunk: int = Field(250, ge=1, description="pass 1 judges progress over chunks of this many candidates")
-    batch: int = Field(
-        25, ge=1, description="pass 1 simulates a chunk in batches of this many, skipping candidates that "
-        "duplicate a position kept by an earlier batch (speed only: the labels do not depend on it)")
-    min_new_positions: int = Field(3, ge=1, description="a chunk finding fewer new positions is stale")
-    stale_chunks: int = Field(
-        2, ge=0, description="stop pass 1 after this many stale chunks in a row (0: try every candidate)"
-    )
-    threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")
 
 
 @dataclass

@@ -5,22 +5,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
+from jacquard.config import DedupConfig
 from jacquard.grasp import Grasp
-
-
-class DedupConfig(BaseModel):
-    """Two grasps are duplicates when they are this close in all three respects.
-
-    Pixel thresholds are given for 1024-px images and scale with the image width.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    position_px: float = Field(12.0, ge=0, description="centre distance at 1024 px")
-    angle_deg: float = Field(15.0, ge=0, description="angle difference modulo 180°")
-    opening_px: float = Field(25.0, ge=0, description="opening difference at 1024 px")
 
 
 class KeptGrasps:

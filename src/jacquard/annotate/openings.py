@@ -28,14 +28,11 @@ SGT alike, so a written opening above 10 cm is simulated at 10 cm in both.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from jacquard.grasp import Grasp
 
@@ -164,65 +161,6 @@ def depth_at(depth: np.ndarray, xy: np.ndarray) -> np.ndarray:
     u = np.clip(np.rint(xy[:, 0]).astype(int), 0, w - 1)
     v = np.clip(np.rint(xy[:, 1]).astype(int), 0, h - 1)
     return np.asarray(depth, dtype=float)[v, u]
-
-
-# --- the law we write by ------------------------------------------------------------------------
-class OpeningLaw(BaseModel):
-    """How a candidate's written opening follows from its closing width (recorded in scene.json).
-
-    The default writes real Jacquard's relation, ``1.5 × the mask run``, as a law and not as noise:
-    the real spread around it comes from the objects' geometry (raised thin bars whose side faces
-    widen the mask, jaws closing across rails), which a random ratio per candidate does not
-    reproduce: drawn from ``REAL_RATIO_QUANTILES`` it makes the successful (written) openings wider
-    than real ones (wide jaws succeed more often) and duplicates positions by opening
-    (docs/openings.md).
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    width: Literal["mask-or-contact", "mask", "contact"] = Field(
-        "mask-or-contact", description="mask: the mask run along the closing line (what "
-        "opening_figures measures); contact: only the mask pixels standing at least as high as the "
-        "fingertips (the centre's height less contact_depth_m), what the jaws close on: a cup's wall "
-        "rather than the cup; mask-or-contact: the mask run, or the contact width where the mask run "
-        "is wider than the gripper opens (real Jacquard writes 0.24 × such runs, not 1.5 ×)")
-    contact_depth_m: float = Field(
-        0.02, ge=0, description="contact width: fingertips this far below the centre's surface "
-        "(TrialConfig.grasp_depth)")
-    ratio_quantiles: tuple[float, ...] = Field(
-        (1.5, 1.5),
-        description="quantile function of opening / width at equally spaced probabilities 0 … 1 "
-        "(inverse-CDF sampling, linear in between); default: exactly 1.5, the real median. "
-        "REAL_RATIO_QUANTILES is the real distribution")
-    quantum_px: float = Field(
-        1.5, ge=0, description="openings are written as multiples of this at 1024 px (scaled with the "
-        "image width; real Jacquard: 1.5 px); 0 keeps the drawn value (5 decimals)")
-    min_opening_px: float = Field(
-        1.5, ge=0, description="smallest written opening at 1024 px (scaled with the image width)")
-
-    @field_validator("ratio_quantiles")
-    @classmethod
-    def _monotone(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        if len(v) < 2 or any(b < a for a, b in itertools.pairwise(v)) or v[0] <= 0:
-            raise ValueError("ratio_quantiles: at least two positive, non-decreasing values")
-        return v
-
-    def ratio(self, u: np.ndarray) -> np.ndarray:
-        """The ratio at probabilities ``u`` in [0, 1] (the quantile function)."""
-        q = np.asarray(self.ratio_quantiles, dtype=float)
-        return np.interp(np.asarray(u, dtype=float), np.linspace(0.0, 1.0, len(q)), q)
-
-    def draw_ratios(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.ratio(rng.random(n))
-
-    def written(self, width_px: np.ndarray, ratios: np.ndarray, image_width: int) -> np.ndarray:
-        """Openings written for these widths and ratios (px), rounded to the quantum, not capped."""
-        s = image_width / 1024.0
-        o = np.asarray(width_px, dtype=float) * np.asarray(ratios, dtype=float)
-        if self.quantum_px > 0:
-            quantum = self.quantum_px * s
-            o = np.rint(o / quantum) * quantum
-        return np.maximum(o, self.min_opening_px * s)
 
 
 # --- figures over a dataset ---------------------------------------------------------------------

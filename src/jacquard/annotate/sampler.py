@@ -24,45 +24,13 @@ candidate's centre (``px = m · f / z``). Deterministic for a given ``numpy.rand
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
-from jacquard.annotate.openings import OpeningLaw, closing_widths
+from jacquard.annotate.openings import closing_widths
 from jacquard.camera import Camera
+from jacquard.config import SamplerConfig
 from jacquard.grasp import Grasp
-
-
-class SamplerConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    candidates: int = Field(2000, ge=1, description="candidates drawn per scene")
-    uniform_fraction: float = Field(0.1, ge=0, le=1, description="share drawn uniformly on the mask")
-    max_opening_m: float = Field(
-        0.10, gt=0, description="gripper's largest opening: wider edge pairs cannot be grasped (the pair "
-        "law also caps openings at it)")
-    opening_law: Literal["jacquard", "pair"] = Field(
-        "jacquard", description="jacquard: opening = closing width (mask run) × the ratio of "
-        "`opening` (1.5), as real Jacquard writes it, not capped; pair: the former rule, pair distance × "
-        "uniform(opening_factor) + opening_extra_m, capped at max_opening_m")
-    opening: OpeningLaw = Field(
-        default_factory=OpeningLaw, description="the jacquard law: which width, the ratio, the quantum")
-    opening_factor: tuple[float, float] = Field(
-        (1.15, 1.8), description="pair law: opening / pair distance range")
-    opening_extra_m: float = Field(
-        0.004, ge=0, description="pair law: added to every opening; jacquard law: an edge pair is kept if "
-        "its distance plus this clearance fits in max_opening_m")
-    angle_jitter_deg: float = Field(6.0, ge=0, description="s.d. of the angle noise")
-    centre_jitter: float = Field(0.35, ge=0, description="centre jitter along the edges, × pair distance")
-    min_edge_height_m: float = Field(0.003, gt=0, description="height step that makes an edge")
-    antipodal_cos: float = Field(0.8, ge=0, le=1, description="|cos| between opposing edge normals")
-    max_pairs: int = Field(20000, ge=1, description="edge pixels paired at most (subsampled)")
-    jaw_m: float = Field(0.02, gt=0, description="jaw size of the candidates (the 2 cm first pass)")
-    strategy: Literal["edges", "uniform"] = Field(
-        "edges", description="edges: the aligned-edge density; uniform: centres uniform over the image "
-        "(the baseline of benchmarks/bench_sampling.py)"
-    )
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """Objects: mesh loading, the built-in procedural set, normalisation, convex hulls, object sources."""
 
+from jacquard.config import CoacdParams, DecompositionConfig, ObjectConfig
 from jacquard.objects.builtin import (
     FAMILIES,
     MIN_THICKNESS,
@@ -8,21 +9,12 @@ from jacquard.objects.builtin import (
     builtin_name,
     builtin_shape,
 )
-from jacquard.objects.decompose import (
-    CoacdParams,
-    Decomposition,
-    DecompositionConfig,
-    decompose_mesh,
-    default_cache_dir,
-    hull_hash,
-    is_convex,
-)
+from jacquard.objects.decompose import Decomposition, decompose_mesh, default_cache_dir, hull_hash, is_convex
 from jacquard.objects.mesh import MESH_SUFFIXES, ObjectError, load_mesh
 from jacquard.objects.normalize import MassProperties, mass_from_size, mass_properties
 from jacquard.objects.shapenet import ShapeNetEntry, alignment_rotation, read_catalogue
 from jacquard.objects.source import (
     DEFAULT_BUILTIN_COUNT,
-    ObjectConfig,
     ObjectRef,
     load_raw,
     prepare_object,

@@ -52,13 +52,12 @@ import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import trimesh
-from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 
+from jacquard.config import DEFAULT_COACD, CoacdParams, DecompositionConfig
 from jacquard.errors import JacquardError
 from jacquard.io import atomic_path
 from jacquard.objects.mesh import ObjectError
@@ -87,56 +86,6 @@ with np.load(src) as d:
         parts += coacd.run_coacd(coacd.Mesh(d["vertices_%d" % i], d["faces_%d" % i]), **params)
 np.savez(dst, **{"hull_%04d" % i: np.asarray(v, dtype=float) for i, (v, f) in enumerate(parts)})
 """
-
-
-class CoacdParams(BaseModel):
-    """The CoACD settings that change its output (all part of the cache key).
-
-    The defaults are the fast setting chosen by measurement (docs/decomposition.md); CoACD's own
-    defaults (this project's before) are :data:`OLD_COACD`.
-    """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    threshold: float = Field(0.05, gt=0, description="concavity threshold (lower: more hulls)")
-    max_convex_hull: int = Field(-1, description="cap on the number of hulls (-1: no cap)")
-    preprocess_mode: Literal["auto", "on", "off"] = Field(
-        "off", description="remesh the input into a manifold first (auto: when CoACD finds it is not "
-        "manifold); off by default: the remesh multiplies the faces and thickens thin walls")
-    preprocess_resolution: int = Field(50, gt=0, description="voxels across the remeshed input")
-    resolution: int = Field(2000, gt=0, description="surface samples for the concavity metric")
-    mcts_nodes: int = Field(20, gt=0)
-    mcts_iterations: int = Field(50, gt=0)
-    mcts_max_depth: int = Field(3, gt=0)
-    merge: bool = True
-    seed: int = 0
-
-
-FINE_COACD = CoacdParams(mcts_iterations=150)  # CoACD's search, our input handling
-OLD_COACD = CoacdParams(preprocess_mode="auto", mcts_iterations=150)  # CoACD's defaults
-DEFAULT_COACD = CoacdParams()
-# The fallback: coarse, and remeshing a non-manifold input (bounded size; robust where "off" is not).
-COARSE_COACD = CoacdParams(threshold=0.1, preprocess_mode="auto", preprocess_resolution=20, resolution=500,
-                           mcts_nodes=10, mcts_iterations=15, mcts_max_depth=2, max_convex_hull=16)
-
-
-class DecompositionConfig(BaseModel):
-    """How collision hulls are made (``ObjectConfig.decomposition``; recorded in scene.json)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    coacd: CoacdParams = Field(DEFAULT_COACD, description="the CoACD stage")
-    time_limit_s: float = Field(
-        60.0, gt=0, description="wall-clock limit of the CoACD stage; past it the scene is `timeout`, "
-        "retried by the next run (no fallback, not a dataset setting)")
-    coarse: CoacdParams | None = Field(
-        COARSE_COACD, description="the coarser CoACD tried when the first fails (not when out of time) "
-        "(None: go straight to the hulls of the connected bodies)")
-    coarse_time_limit_s: float = Field(
-        30.0, gt=0, description="wall-clock limit of the coarse stage (as time_limit_s)")
-    simplify_above_faces: int = Field(
-        20_000, ge=0, description="decimate CoACD's input above this many faces (0: never)")
-    simplify_to_faces: int = Field(10_000, ge=4, description="faces of the decimated CoACD input")
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
 
+from jacquard.config import SIZE_LAWS, SizeRule
+
 MIN_MASS_KG = 1e-3
 GRASPABLE_QUANTILE = 0.05  # the thinnest 5% of the surface (by area) is where a gripper may close
 THICKNESS_SAMPLES = 2000
@@ -58,20 +60,6 @@ def canonical_frame(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     """
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     return -(lo + hi) / 2.0, 1.0 / float((hi - lo).max())
-
-
-SIZE_LAWS = ("uniform", "log-uniform", "metric")
-
-
-@dataclass(frozen=True)
-class SizeRule:
-    """How an object's longest side is drawn (the size settings of ``ObjectConfig``)."""
-
-    law: str = "log-uniform"
-    size_range: tuple[float, float] = (0.08, 0.90)
-    gripper_fit: bool = True
-    fit_width: float = 0.085  # a part at most this wide (m) fits the gripper's opening
-    max_redraws: int = 20
 
 
 @dataclass(frozen=True)

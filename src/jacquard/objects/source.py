@@ -19,20 +19,12 @@ from typing import Any, Literal
 
 import numpy as np
 import trimesh
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from jacquard.config import ObjectConfig
 from jacquard.objects.builtin import NOMINAL_LONGEST_SIDE, builtin_family, builtin_name, builtin_shape
-from jacquard.objects.decompose import (
-    CoacdParams,
-    Decomposition,
-    DecompositionConfig,
-    clean_hulls,
-    decompose_mesh,
-    hull_hash,
-)
+from jacquard.objects.decompose import Decomposition, clean_hulls, decompose_mesh, hull_hash
 from jacquard.objects.mesh import MESH_SUFFIXES, ObjectError, load_mesh
 from jacquard.objects.normalize import (
-    SizeRule,
     canonical_frame,
     draw_size,
     given_size,
@@ -45,53 +37,6 @@ from jacquard.objects.types import PreparedObject
 
 DEFAULT_BUILTIN_COUNT = 3  # the no-argument run: 3 objects × 5 scenes fit in 10 min on 2 cores
 _BUILTIN = re.compile(r"^builtin(?::(\d+))?$")
-
-SizeMass = tuple[float, float]
-
-
-class ObjectConfig(BaseModel):
-    """How objects are normalised and decomposed (saved into the dataset card)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    size_law: Literal["uniform", "log-uniform", "metric"] = Field(
-        "log-uniform", description="how the longest side is drawn from size_range_m: uniform, uniform in "
-        "its logarithm (closest to real Jacquard), or the mesh's own size clamped to the range")
-    size_range_m: tuple[float, float] = Field(
-        (0.08, 0.90), description="range of the longest bounding-box side (metres)"
-    )
-    unit: float | None = Field(None, gt=0, description="metres per file unit of a folder's meshes "
-                               "(the metric size law; ShapeNetSem gives its own)")
-    gripper_fit: bool = Field(True, description="redraw a size at which no part fits the gripper")
-    fit_width_m: float = Field(0.085, gt=0, description="a part at most this wide fits the gripper "
-                               "(the 10 cm opening less the clearance candidates need)")
-    max_size_redraws: int = Field(20, ge=0, description="redraws of a size that does not fit, at most")
-    mass_law: tuple[SizeMass, SizeMass] = Field(
-        ((0.08, 0.08), (0.90, 0.90)),
-        description="two (longest side m, mass kg) anchors; mass is linear in the longest side",
-    )
-    decomposition: DecompositionConfig = Field(
-        DecompositionConfig(), description="collision hulls: CoACD settings, time limits, fallbacks, "
-        "simplification of large meshes (docs/decomposition.md)")
-    cache_dir: Path | None = Field(None, description="hull cache; default $JACQUARD_CACHE/hulls or ~/.cache")
-
-    @model_validator(mode="after")
-    def _check(self) -> ObjectConfig:
-        lo, hi = self.size_range_m
-        if not 0 < lo <= hi:
-            raise ValueError(f"size_range_m must satisfy 0 < min <= max, got {self.size_range_m}")
-        (s0, m0), (s1, m1) = self.mass_law
-        if s0 == s1 or m0 <= 0 or m1 <= 0:
-            raise ValueError(f"mass_law needs two different sizes and positive masses, got {self.mass_law}")
-        return self
-
-    def size_rule(self) -> SizeRule:
-        return SizeRule(self.size_law, self.size_range_m, self.gripper_fit, self.fit_width_m,
-                        self.max_size_redraws)
-
-    def coacd_params(self) -> CoacdParams:
-        """The first CoACD stage's parameters (``decomposition.coacd``)."""
-        return self.decomposition.coacd
 
 
 @dataclass(frozen=True)

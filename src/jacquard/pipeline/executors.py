@@ -19,8 +19,9 @@ from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
+from jacquard.config import GenerateConfig
 from jacquard.cpus import process_cpu_count
-from jacquard.generate import GenerateConfig, SceneOutcome
+from jacquard.generate import SceneOutcome
 from jacquard.pipeline.failures import CRASHED, crash_reason, stopped_from_outside
 from jacquard.pipeline.jobs import SceneJob
 from jacquard.pipeline.worker import Worker, cores_per_worker, serve

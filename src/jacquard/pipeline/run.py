@@ -22,8 +22,9 @@ from collections.abc import Callable, Iterator
 from contextlib import closing
 from pathlib import Path
 
+from jacquard.config import GenerateConfig
 from jacquard.formats.jacquard import SCENE_FILES
-from jacquard.generate import GenerateConfig, GenerateSummary, SceneOutcome, outcome_from_scene_json
+from jacquard.generate import GenerateSummary, SceneOutcome, outcome_from_scene_json
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.card import claim_dataset, write_card
 from jacquard.pipeline.executors import run_jobs

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 from jacquard.errors import JacquardError
 
 if TYPE_CHECKING:
-    from jacquard.generate import GenerateConfig
+    from jacquard.config import GenerateConfig
 
 # Settings removed from the set (dotted paths into the config's JSON form): see the module docstring.
 NOT_OUTPUT = (

@@ -16,15 +16,9 @@ from collections import OrderedDict
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+from jacquard.config import GenerateConfig
 from jacquard.cpus import process_cpu_count
-from jacquard.generate import (
-    GenerateConfig,
-    SceneOutcome,
-    describe_error,
-    generate_scene,
-    prepare_scene_object,
-    render_scene,
-)
+from jacquard.generate import SceneOutcome, describe_error, generate_scene, prepare_scene_object, render_scene
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.failures import BUG, failure_status, format_traceback
 from jacquard.pipeline.jobs import SceneJob

@@ -35,16 +35,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from jacquard.camera import Camera
+from jacquard.config import RenderConfig, StereoConfig
 from jacquard.cpus import cpus_limited, process_cpu_count
 from jacquard.errors import JacquardError
 from jacquard.objects.source import ObjectRef
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import pose_matrix
 from jacquard.render import materials as looks
-from jacquard.render.rig import StereoConfig, dot_pattern, ir_cameras, projector_pose
+from jacquard.render.rig import dot_pattern, ir_cameras, projector_pose
 from jacquard.render.textures import (
     TABLE_TILE_M,
     VisualMesh,
@@ -53,6 +53,7 @@ from jacquard.render.textures import (
     visual_mesh,
 )
 from jacquard.scene import SceneRecord
+from jacquard.seeds import recorded_seed
 
 log = logging.getLogger(__name__)
 
@@ -70,29 +71,6 @@ class RenderError(JacquardError):
         self.scene = scene
         self.reason = message
         super().__init__(f"{scene}: rendering failed: {message}")
-
-
-class RenderConfig(BaseModel):
-    """How images are rendered (saved with the dataset: these settings change the pixels).
-
-    The defaults are the cheapest that still look clean at 1024² (compared against 64 spp by eye and
-    by error, ``benchmarks/bench_render.py --quality``): Cycles' cost here is almost all per sample
-    (about 1.5–5 CPU s per sample at 1024², by how much of the view the object fills), and OIDN at
-    2 spp is within about one 8-bit level of a 64 spp reference. Raise ``samples`` and
-    ``denoise_quality`` for hero images, not for training data.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    samples: int = Field(2, ge=1, description="Cycles samples per RGB pixel (denoised)")
-    denoise: bool = Field(True, description="OpenImageDenoise on RGB (never on IR)")
-    denoise_prefilter: Literal["NONE", "FAST", "ACCURATE"] = "FAST"
-    denoise_quality: Literal["FAST", "BALANCED", "HIGH"] = Field(
-        "FAST", description="OIDN model: FAST costs ~1.5 CPU s at 1024², HIGH ~3 s more")
-    max_bounces: int = Field(4, ge=0, description="light path bounces (all kinds)")
-    filter_width_px: float = Field(1.5, ge=0.01, description="Blackman-Harris pixel filter")
-    device: Literal["auto", "cpu"] = Field("auto", description="auto: a GPU when Cycles finds one")
-    threads: int = Field(0, ge=0, description="CPU render threads (0: all cores)")
 
 
 @dataclass
@@ -150,11 +128,7 @@ def blender_camera(camera: Camera) -> BlenderCamera:
 
 def render_seed(record: SceneRecord) -> int:
     """The seed of a scene's look: ``seeds["render"]`` when recorded, else derived from its name."""
-    if "render" in record.seeds:
-        return int(record.seeds["render"])
-    from jacquard.generate import derive_seed  # lazy: generation itself imports the renderer
-
-    return derive_seed(int(record.seeds.get("global", 0)), record.name, "render")
+    return recorded_seed(record.seeds, record.name, "render")
 
 
 # --- Blender and its files -----------------------------------------------------------------------

@@ -27,14 +27,9 @@ import cv2
 import numpy as np
 
 from jacquard.camera import Camera
+from jacquard.config import StereoConfig
 from jacquard.raycast import MeshRaycaster, pose_matrix
-from jacquard.render.rig import (
-    StereoConfig,
-    dot_pattern,
-    ir_cameras,
-    projector_intrinsics,
-    projector_pose,
-)
+from jacquard.render.rig import dot_pattern, ir_cameras, projector_intrinsics, projector_pose
 
 Pose = np.ndarray | tuple[np.ndarray, np.ndarray] | None
 _SHADOW_EPS_M = 2e-4  # shadow-ray origins leave the surface by this much (Embree works in float32)

@@ -22,7 +22,6 @@ Settings: :class:`~jacquard.render.rig.SGMConfig`, held by ``StereoConfig.sgm`` 
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -32,10 +31,12 @@ import cv2
 import numpy as np
 
 from jacquard.camera import Camera
+from jacquard.config import SGMConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID
 from jacquard.raycast import MeshRaycaster, pose_matrix
 from jacquard.render.ir_raycast import render_ir_pair
-from jacquard.render.rig import SGMConfig, StereoConfig, ir_cameras
+from jacquard.render.rig import ir_cameras
+from jacquard.seeds import recorded_seed
 
 if TYPE_CHECKING:
     from jacquard.objects.types import PreparedObject
@@ -294,10 +295,7 @@ def scene_depth_range(rgb_camera: Camera, config: StereoConfig, vertices_world: 
 
 def stereo_seed(record: SceneRecord) -> int:
     """The scene's stereo seed: ``record.seeds["stereo"]``, else one derived from its name and seed."""
-    if "stereo" in record.seeds:
-        return int(record.seeds["stereo"])
-    text = f"{record.seeds.get('global', 0)}\x1f{record.name}\x1fstereo"
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
+    return recorded_seed(record.seeds, record.name, "stereo")
 
 
 def render_stereo_depth(record: SceneRecord, obj: PreparedObject, config: StereoConfig | None = None,

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jacquard.config import GripperConfig
 from jacquard.errors import JacquardError
-from jacquard.sim.config import GripperConfig
 
 PALM_RANGE = 1.0  # slide-joint range of the palm around the base, m (a trial moves < 0.5 m)
 N_ACTUATORS = 5

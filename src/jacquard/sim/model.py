@@ -18,9 +18,9 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from jacquard.config import GripperConfig, PhysicsConfig
 from jacquard.errors import JacquardError
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig
 from jacquard.sim.gripper import GripperGeometry, mjcf_floats
 
 MIN_HULL_VOLUME = 1e-9  # m³ (1 mm³): below this a hull is a sliver with no usable contact normal

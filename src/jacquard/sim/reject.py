@@ -23,7 +23,7 @@ import copy
 import mujoco
 import numpy as np
 
-from jacquard.sim.config import TrialConfig
+from jacquard.config import TrialConfig
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.script import Outcome, Plan

@@ -39,8 +39,8 @@ from enum import StrEnum
 import mujoco
 import numpy as np
 
+from jacquard.config import TrialConfig
 from jacquard.grasp import GraspPose
-from jacquard.sim.config import TrialConfig
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.settle import ObjectPose

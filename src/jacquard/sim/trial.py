@@ -28,9 +28,9 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
-from jacquard.sim.config import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import Layout, build_model
 from jacquard.sim.reject import Precheck
