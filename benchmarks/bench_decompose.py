@@ -56,10 +56,10 @@ from jacquard.config import (
     GenerateConfig,
     SamplerConfig,
 )
-from jacquard.generate import prepare_scene_object, settle_scene
 from jacquard.objects import ObjectConfig, ObjectError, load_raw, resolve_objects
 from jacquard.objects.decompose import clean_hulls, coverage, decompose_mesh, hull_hash, mesh_hash, run_coacd
 from jacquard.objects.normalize import canonical_frame
+from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.seeds import derive_seed
 from jacquard.sim.trial import SceneState, run_trials

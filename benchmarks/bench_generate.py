@@ -52,9 +52,10 @@ from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
 from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.cpus import process_cpu_count, process_cpus
-from jacquard.generate import GenerateSummary, prepare_scene_object, settle_scene
 from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.outcome import GenerateSummary
 from jacquard.pipeline.run import generate_dataset
+from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 
 JACQUARD_SCENES = 54_000

@@ -36,12 +36,13 @@ from bench_stereo_fidelity import FIGURES, REAL, SAMPLES, figures, real_figures
 from jacquard.annotate.openings import opening_figures
 from jacquard.config import GenerateConfig, SizeRule
 from jacquard.cpus import process_cpu_count
-from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import generate, prepare_scene_object
+from jacquard.formats.jacquard import JacquardDataset, dataset_camera
+from jacquard.generate import generate
 from jacquard.objects.normalize import draw_size
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.manifest import read_manifest
-from jacquard.stats import dataset_camera, dataset_stats, object_size_cm
+from jacquard.pipeline.stages import prepare_scene_object
+from jacquard.stats import dataset_stats, object_size_cm
 from jacquard.yields import REAL_JACQUARD, comparison_rows, yield_figures
 from real_meshes import fetch_real_meshes
 

@@ -30,9 +30,9 @@ from PIL import Image
 
 from jacquard.camera import jacquard_camera
 from jacquard.config import GenerateConfig, RenderConfig, StereoConfig
-from jacquard.generate import prepare_scene_object, scene_record, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.stages import prepare_scene_object, scene_record, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer
 from jacquard.render.rig import dot_pattern

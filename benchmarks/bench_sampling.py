@@ -18,8 +18,8 @@ import numpy as np
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
 from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
-from jacquard.generate import prepare_scene_object, settle_scene
 from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 
 

@@ -33,9 +33,9 @@ import numpy as np
 from jacquard.camera import jacquard_camera
 from jacquard.config import GenerateConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, scene_name
-from jacquard.generate import prepare_scene_object, scene_record, settle_scene
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.stages import prepare_scene_object, scene_record, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord

@@ -83,14 +83,14 @@ def test_rerender_in_place_and_at_another_resolution(rendered, tmp_path):
 
 
 def test_render_failure_fails_that_scene_only(tmp_path, monkeypatch):
-    import jacquard.generate as gen
+    import jacquard.render.images as images
     from jacquard.render.blender import RenderError
 
     class Broken:
         def render(self, record, obj):
             raise RenderError(record.name, "Cycles crashed (injected)")
 
-    monkeypatch.setattr(gen, "shared_renderer", lambda config: Broken())
+    monkeypatch.setattr(images, "shared_renderer", lambda config: Broken())
     summary = generate("builtin:2", tmp_path / "d", tiny_render_config())
     assert [s.status for s in summary.scenes] == ["failed", "failed"]
     assert all("rendering failed: Cycles crashed" in s.error for s in summary.scenes)

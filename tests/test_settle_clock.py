@@ -10,8 +10,8 @@ import time
 import numpy as np
 
 from jacquard.config import GenerateConfig, SettleConfig
-from jacquard.generate import prepare_scene_object
 from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.sim.settle import SettleResult, settle
 from tests.test_sim import weeble
 

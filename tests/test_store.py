@@ -19,8 +19,8 @@ from PIL import Image
 
 from jacquard.config import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.generate import prepare_scene_object
 from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.predictions import Prediction
 from jacquard.render.textures import source_visuals
 from jacquard.scene import SceneRecord
@@ -232,8 +232,8 @@ def test_rerender_draws_the_stored_surface_without_the_source(made, tmp_path, mo
     import warnings
 
     from jacquard.config import RenderSettings
-    from jacquard.generate import render_images
     from jacquard.raycast import MeshRaycaster
+    from jacquard.render.images import render_images
     from jacquard.render.rerender import rerender_scene
     from jacquard.render.textures import TextureWarning
 

@@ -20,8 +20,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from jacquard.generate import GenerateSummary, SceneOutcome
 from jacquard.pipeline.failures import BUG, CRASHED, MAX_CRASHES, TIMEOUT, RunStopped
+from jacquard.pipeline.outcome import GenerateSummary, SceneOutcome
 from jacquard.yields import comparison_rows, yield_figures
 
 

@@ -3,31 +3,20 @@
 from __future__ import annotations
 
 import itertools
-import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from jacquard.camera import Camera, jacquard_camera
-from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene
+from jacquard.camera import Camera
+from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene, dataset_camera
+from jacquard.pipeline.card import read_card
 from jacquard.pipeline.manifest import read_manifest
 from jacquard.yields import REAL_JACQUARD, spread, yield_figures
 
 NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
 OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
 OPENING_BINS_CM = (0, 2, 4, 6, 8, 10, 12, 15, 20, np.inf)
-
-
-def dataset_camera(root: Path, width: int) -> Camera:
-    """The camera of a dataset: from its ``dataset.json`` card when it has one, else Jacquard's."""
-    card = root / "dataset.json"
-    if card.is_file():
-        info = json.loads(card.read_text(encoding="utf-8"))
-        if "camera" in info:
-            cam = Camera.from_dict(info["camera"])
-            return cam if cam.width == width else cam.with_resolution(width)
-    return jacquard_camera(width)
 
 
 def _histogram(values: list[float], edges: tuple[float, ...], unit: str) -> dict[str, int]:
@@ -170,7 +159,6 @@ def manifest_summary(records: list[dict]) -> dict | None:
 
 
 def card_summary(root: Path) -> dict | None:
-    from jacquard.pipeline.card import read_card
 
     card = read_card(root)
     if card is None:

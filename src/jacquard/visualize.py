@@ -10,7 +10,14 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from jacquard.errors import DataError
-from jacquard.formats.jacquard import STEREO_INVALID, JacquardScene, group_grasps, open_scene
+from jacquard.formats.jacquard import (
+    STEREO_INVALID,
+    JacquardDataset,
+    JacquardScene,
+    dataset_camera,
+    group_grasps,
+    open_scene,
+)
 from jacquard.grasp import Grasp
 
 # Anchor colours of a perceptually ordered dark-blue → yellow map (viridis' published endpoints).
@@ -87,7 +94,6 @@ def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) 
     elif depth is not None:
         # Geometry-only scene: shade the height above the table, where the object stands out.
         from jacquard.annotate.sampler import height_field
-        from jacquard.stats import dataset_camera
 
         height = height_field(dataset_camera(scene.folder.parent, depth.shape[1]), depth)
         base, base_name = colorize(-height, lo=-max(float(height.max()), 1e-3), hi=0.0), "height"
@@ -119,7 +125,6 @@ def show(path: str | Path, out: str | Path, size: int = 512, all_jaws: bool = Fa
     """Draw a scene (given by its prefix or a file) or every scene of an object folder to ``out``."""
     path = Path(path)
     if path.is_dir():
-        from jacquard.formats.jacquard import JacquardDataset
 
         scenes = list(JacquardDataset(path.parent).scenes(path.name))
         if not scenes:

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jacquard.formats.jacquard import JacquardDataset, dataset_camera
 from jacquard.grasp import Grasp
 
 KIND_ON, KIND_GAP, KIND_OFF = 0, 1, 2
@@ -194,8 +195,6 @@ class OpeningTable:
 
 
 def _camera_focal(root: Path, width: int) -> float:
-    from jacquard.stats import dataset_camera  # stats may import this module: import late
-
     return float(dataset_camera(root, width).intrinsics.fx)
 
 
@@ -206,8 +205,6 @@ def opening_table(dataset_root: str | Path, scenes: Iterable[str] | None = None,
     The gap reach of each position is half its opening (the rectangle straddles both sides). The
     focal length comes from the root's ``dataset.json`` camera, else real Jacquard's.
     """
-    from jacquard.formats.jacquard import JacquardDataset
-
     root = Path(dataset_root)
     ds = JacquardDataset(root)
     chosen = None if scenes is None else set(scenes)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jacquard.camera import Camera, jacquard_camera
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp
 from jacquard.io import (
@@ -326,3 +327,14 @@ def copy_scene(scene: JacquardScene, root: str | Path) -> JacquardScene:
     if "scene" in parts:
         parts["scene_info"] = parts.pop("scene")
     return write_scene(root, scene.obj_id, scene.k, **parts)
+
+
+def dataset_camera(root: Path, width: int) -> Camera:
+    """The camera of a dataset: from its ``dataset.json`` card when it has one, else Jacquard's."""
+    card = root / "dataset.json"
+    if card.is_file():
+        info = json.loads(card.read_text(encoding="utf-8"))
+        if "camera" in info:
+            cam = Camera.from_dict(info["camera"])
+            return cam if cam.width == width else cam.with_resolution(width)
+    return jacquard_camera(width)

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from jacquard.config import GenerateConfig
 from jacquard.cpus import process_cpu_count
-from jacquard.generate import SceneOutcome
 from jacquard.pipeline.failures import CRASHED, crash_reason, stopped_from_outside
 from jacquard.pipeline.jobs import SceneJob
+from jacquard.pipeline.outcome import SceneOutcome
 from jacquard.pipeline.worker import Worker, cores_per_worker, serve
 
 EXECUTORS = ("local", "ray")

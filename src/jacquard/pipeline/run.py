@@ -24,13 +24,13 @@ from pathlib import Path
 
 from jacquard.config import GenerateConfig
 from jacquard.formats.jacquard import SCENE_FILES
-from jacquard.generate import GenerateSummary, SceneOutcome, outcome_from_scene_json
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.card import claim_dataset, write_card
 from jacquard.pipeline.executors import run_jobs
 from jacquard.pipeline.failures import BUG, CRASHED, TIMEOUT, RunStopped, skip_on_resume
 from jacquard.pipeline.jobs import SceneJob, parse_shard, plan_jobs
 from jacquard.pipeline.manifest import ManifestWriter, read_manifest
+from jacquard.pipeline.outcome import GenerateSummary, SceneOutcome, outcome_from_scene_json
 
 LABEL_FILES = ("perfect_depth", "mask", "scene", "grasps")
 RENDER_FILES = ("rgb", "stereo_depth")

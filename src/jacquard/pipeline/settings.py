@@ -34,12 +34,10 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from jacquard.config import GenerateConfig
 from jacquard.errors import JacquardError
-
-if TYPE_CHECKING:
-    from jacquard.config import GenerateConfig
 
 # Settings removed from the set (dotted paths into the config's JSON form): see the module docstring.
 NOT_OUTPUT = (

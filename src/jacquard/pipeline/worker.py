@@ -18,10 +18,11 @@ from pathlib import Path
 
 from jacquard.config import GenerateConfig
 from jacquard.cpus import process_cpu_count
-from jacquard.generate import SceneOutcome, describe_error, generate_scene, prepare_scene_object, render_scene
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.failures import BUG, failure_status, format_traceback
 from jacquard.pipeline.jobs import SceneJob
+from jacquard.pipeline.outcome import SceneOutcome, describe_error
+from jacquard.pipeline.stages import generate_scene, prepare_scene_object, render_scene
 
 OBJECT_CACHE_SIZE = 4
 

@@ -25,6 +25,7 @@ from jacquard.formats.jacquard import open_scene, write_scene
 from jacquard.grasp import Grasp
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
+from jacquard.render.images import render_images
 from jacquard.scene import SceneRecord
 from jacquard.store import copy_object
 
@@ -38,7 +39,6 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
     geometry-only dataset); else it is rebuilt from the scene record. ``timing`` receives the
     seconds of the render stages.
     """
-    from jacquard.generate import render_images
 
     scene = open_scene(scene_json)
     record = SceneRecord.from_dict(scene.scene_info, str(scene.path("scene")))

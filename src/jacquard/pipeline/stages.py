@@ -1,0 +1,129 @@
+"""One scene of a dataset: settle → ray cast → annotate → render → write.
+
+Perfect depth and mask are ray cast from the exact geometry (``jacquard.raycast``): annotation uses
+them and SGT reads them back, so labels and their re-simulation see the very same images. The
+Blender render of the same scene gives the RGB image; its own depth and mask are only used to check
+that it shows the object where the geometry is (a misaligned render fails the scene). Stereo depth
+comes from the IR pair of the active-stereo rig (ray-cast by default, or rendered by Cycles) matched
+by SGM. A scene that got no grasp is not rendered.
+
+Each scene's randomness is derived from (seed, object id, scene index) alone, so a scene does not
+depend on which other objects or scenes are generated, nor on their order or worker.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jacquard.annotate.annotate import annotate_scene
+from jacquard.camera import Camera, jacquard_camera
+from jacquard.config import (
+    GenerateConfig,
+)
+from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
+from jacquard.objects.source import ObjectRef, prepare_object
+from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.outcome import SceneOutcome, outcome_from_scene_json
+from jacquard.raycast import MeshRaycaster
+from jacquard.render.images import render_images
+from jacquard.render.rerender import rerender_scene
+from jacquard.scene import SceneRecord
+from jacquard.seeds import derive_seed
+from jacquard.sim.settle import ObjectPose, SettleResult, settle
+from jacquard.store import StoredObject, put_object
+
+
+def plane_texture(rng: np.random.Generator) -> dict:
+    """Random rotation and offset of the table texture (used by the renderer)."""
+    return {"rotation_deg": float(rng.uniform(0, 360)), "offset_m": rng.uniform(-0.5, 0.5, 2).tolist()}
+
+
+def prepare_scene_object(ref: ObjectRef, config: GenerateConfig) -> PreparedObject:
+    """An object as generation prepares it (its size and mass drawn from (seed, object))."""
+    return prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
+
+
+def settle_scene(obj: PreparedObject, k: int, config: GenerateConfig) -> tuple[int, SettleResult]:
+    """Scene ``k`` of an object dropped and settled as generation does: (its settle seed, the result)."""
+    seed = derive_seed(config.seed, obj.name, k, "settle")
+    return seed, settle(obj, seed, config.physics, config.settle)
+
+
+def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
+                 seeds: dict[str, int], stored: StoredObject, **fields: Any) -> SceneRecord:
+    """The record of scene ``k`` of ``obj`` (stored at ``stored``) settled at ``pose``, with its
+    seeded table texture.
+
+    ``fields`` adds what only some callers have (annotation settings, grasps, stats).
+    """
+    texture_rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))
+    entry = SceneRecord.object_entry(obj, config.objects, stored)
+    return SceneRecord(name=scene_name(k, obj.name), object=entry,
+                       pose=pose, camera=camera, physics=config.physics, gripper=config.gripper,
+                       trial=config.trial, settle=config.settle, plane_texture=plane_texture(texture_rng),
+                       seeds=seeds, **fields)
+
+
+def object_size_record(obj: PreparedObject) -> dict:
+    """The object's drawn size and how thin it is somewhere, for the manifest and the yield figures."""
+    return {**obj.extra.get("size", {}), "graspable_width_m": obj.extra.get("graspable_width_m")}
+
+
+def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
+    """Settle, ray-cast, annotate and write one scene (only when it has grasps)."""
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    settle_seed, settled = settle_scene(obj, k, config)
+    result = settled.require()
+    timing["settle"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    camera = jacquard_camera(config.resolution)
+    raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+    depth, mask = raycaster.render(camera, (result.pose.position, result.pose.quaternion))
+    depth = depth.astype(np.float32)
+    timing["raycast"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    annotate_seed = derive_seed(config.seed, obj.name, k, "annotate")
+    ann = annotate_scene(obj, result.pose, camera, depth, mask, np.random.default_rng(annotate_seed),
+                         config.annotation, config.physics, config.gripper, config.trial)
+    timing["annotate"] = time.perf_counter() - t0
+    outcome = SceneOutcome(obj.name, k, "ok" if ann.grasps else "no_grasps", len(ann.grasps),
+                           ann.stats["positions"], timing, stats=ann.stats, size=object_size_record(obj))
+    if not ann.grasps:
+        outcome.error = "no successful grasp"
+        return outcome
+
+    # The object goes into the dataset's store before any scene names it.
+    stored = put_object(out, obj)
+    record = scene_record(obj, k, result.pose, camera, config,
+                          {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed}, stored,
+                          annotation=config.annotation.model_dump(mode="json"), settling=result.to_dict(),
+                          grasps=ann.pose_records(), stats=ann.stats)
+    images: dict[str, np.ndarray] = {}
+    if config.render.enabled:
+        images = render_images(record, obj, raycaster, mask, config.render, timing)
+    t0 = time.perf_counter()
+    # write_scene writes grasps.txt last: the scene becomes visible only once complete.
+    write_scene(out, obj.name, k, perfect_depth=depth, mask=mask, grasps=ann.grasps,
+                scene_info=record.to_dict(), **images)
+    timing["write"] = time.perf_counter() - t0
+    return outcome
+
+
+def render_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
+    """Add RGB and stereo depth to scene ``k``, labelled in ``out`` by a geometry-only run.
+
+    What a geometry-only dataset generated again with rendering on does to its existing scenes:
+    the in-place path of ``jacquard render`` (:func:`jacquard.render.rerender.rerender_scene`) with
+    this run's object and render settings; grasps, depth, mask and scene.json stay as they are.
+    """
+    scene_json = out / obj.name / f"{scene_name(k, obj.name)}_{SCENE_FILES['scene']}"
+    timing: dict[str, float] = {}
+    rerender_scene(scene_json, config.render, obj=obj, timing=timing)
+    return outcome_from_scene_json(obj.name, k, scene_json, seconds=timing)
