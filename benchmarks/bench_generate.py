@@ -57,6 +57,7 @@ from jacquard.pipeline.outcome import GenerateSummary
 from jacquard.pipeline.run import generate_dataset
 from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
+from jacquard.scene import Scene
 
 JACQUARD_SCENES = 54_000
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
@@ -89,8 +90,9 @@ def trial_workload(candidates: int = 100, spec: str = "builtin:5", index: int = 
     obj, pose, camera, depth, mask, config = _workload_scene(spec, index)
     annotation = AnnotationConfig(sampler=SamplerConfig(candidates=candidates), stale_chunks=0)
     t0 = time.perf_counter()
-    annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(0), annotation,
-                   config.physics, config.gripper, config.trial)
+    scene = Scene(obj, pose, camera, config.physics, config.gripper, config.trial, given_depth=depth,
+                  given_mask=mask)
+    annotate_scene(scene, np.random.default_rng(0), annotation)
     return time.perf_counter() - t0
 
 

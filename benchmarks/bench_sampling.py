@@ -21,6 +21,7 @@ from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
+from jacquard.scene import Scene
 
 
 def main() -> None:
@@ -48,8 +49,9 @@ def main() -> None:
                 stale_chunks=0, first_jaw_m=0.02)
             # No pass 2: a gripper with the 2 cm jaw only.
             gripper = base.gripper.model_copy(update={"jaw_sizes": (0.02,)})
-            ann = annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(7), config,
-                                 base.physics, gripper, base.trial)
+            scene = Scene(obj, pose, camera, base.physics, gripper, base.trial, given_depth=depth,
+                          given_mask=mask)
+            ann = annotate_scene(scene, np.random.default_rng(7), config)
             s = ann.stats
             tot = totals[strategy]
             tot[0] += s["positions"]

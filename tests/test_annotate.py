@@ -13,6 +13,7 @@ from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.grasp import Grasp
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.raycast import MeshRaycaster
+from jacquard.scene import Scene
 from jacquard.sim.settle import settle
 from jacquard.sim.trial import SceneState, run_trials
 
@@ -59,8 +60,8 @@ def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tup
 
 def _annotate(box_scene, batch: int):
     obj, pose, camera, depth, mask, gen = box_scene
-    return annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(5), _config(batch),
-                          gen.physics, gen.gripper, gen.trial)
+    scene = Scene(obj, pose, camera, gen.physics, gen.gripper, gen.trial, given_depth=depth, given_mask=mask)
+    return annotate_scene(scene, np.random.default_rng(5), _config(batch))
 
 
 def test_skipping_covered_candidates_changes_the_cost_not_the_labels(box_scene) -> None:

@@ -23,7 +23,7 @@ from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.predictions import Prediction
 from jacquard.render.textures import source_visuals
-from jacquard.scene import SceneRecord
+from jacquard.scene import Scene, SceneRecord
 from jacquard.sgt import evaluate_sgt
 from jacquard.sim.trial import SceneState, run_trials
 from jacquard.store import STORE_DIR, StoredObject, load_object, put_object
@@ -232,7 +232,6 @@ def test_rerender_draws_the_stored_surface_without_the_source(made, tmp_path, mo
     import warnings
 
     from jacquard.config import RenderSettings
-    from jacquard.raycast import MeshRaycaster
     from jacquard.render.images import render_images
     from jacquard.render.rerender import rerender_scene
     from jacquard.render.textures import TextureWarning
@@ -254,7 +253,7 @@ def test_rerender_draws_the_stored_surface_without_the_source(made, tmp_path, mo
     config = GenerateConfig.model_validate({"seed": 0, "objects": record.object["config"]})
     (ref,) = [r for r in resolve_objects(made["meshes"]) if r.name == "box"]
     original = prepare_scene_object(ref, config)
-    images = render_images(record, original, MeshRaycaster(original.mesh_vertices, original.mesh_faces),
-                           JacquardDataset(made["root"]).scene("0_box").mask, settings, {})
+    mask = JacquardDataset(made["root"]).scene("0_box").mask
+    images = render_images(Scene.from_record(record, original, mask=mask), settings, {})
     assert np.array_equal(images["rgb"], stored_rgb)
     assert stored_rgb.std() > 0

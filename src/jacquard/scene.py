@@ -22,12 +22,18 @@ was tried with) and ``stats`` (candidates, trials, rejections, successes).
 Version 1 had no ``object.store``: its object is rebuilt from ``object.ref`` (the original mesh,
 decomposed through the user's hull cache), so it only loads where that source still is;
 ``jacquard upgrade ROOT`` (:mod:`jacquard.upgrade`) rewrites such scenes to version 2.
+
+:class:`Scene` is the scene itself as the stages hand it on: the settled object at its pose, the
+camera, the simulation it lives in, its record once it has one, and its perfect depth and mask
+(ray cast on first use, or as read from its files). Settling makes it; annotation, rendering,
+writing and SGT take it.
 """
 
 from __future__ import annotations
 
 import platform
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +44,9 @@ from jacquard.config import GripperConfig, ObjectConfig, PhysicsConfig, SettleCo
 from jacquard.errors import DataError, JacquardError, SceneRebuildError
 from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
+from jacquard.raycast import MeshRaycaster
 from jacquard.sim.settle import ObjectPose
+from jacquard.sim.trial import SceneState
 from jacquard.store import StoredObject, load_object
 
 SCHEMA = "jacquard.scene"
@@ -190,3 +198,62 @@ class SceneRecord:
         if self.object.get("size") is not None:  # how the size was drawn, not "given" as here
             obj.extra["size"] = self.object["size"]
         return obj
+
+
+@dataclass(eq=False)
+class Scene:
+    """One scene: the settled object at ``pose`` seen by ``camera``, in the simulation given by
+    ``physics``, ``gripper`` and ``trial``.
+
+    ``record`` is its scene.json once it has one (generation makes it after annotation, SGT and
+    rendering read it). ``depth`` (float32, the image that is written) and ``mask`` are ray cast from
+    the exact geometry on first use, unless given (read from the scene's files).
+    """
+
+    obj: PreparedObject
+    pose: ObjectPose
+    camera: Camera
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    trial: TrialConfig = field(default_factory=TrialConfig)
+    record: SceneRecord | None = None
+    given_depth: np.ndarray | None = field(default=None, repr=False)
+    given_mask: np.ndarray | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_record(cls, record: SceneRecord, obj: PreparedObject, depth: np.ndarray | None = None,
+                    mask: np.ndarray | None = None) -> Scene:
+        """The scene a record describes, with its object (``record.rebuild_object``) and, where
+        read from its files, its depth and mask."""
+        return cls(obj, record.pose, record.camera, record.physics, record.gripper, record.trial, record,
+                   depth, mask)
+
+    @property
+    def state(self) -> SceneState:
+        """What the simulator needs of it: the object and its pose."""
+        return SceneState(self.obj, self.pose)
+
+    @cached_property
+    def raycaster(self) -> MeshRaycaster:
+        """The object's ray caster (its BVH is built once per scene)."""
+        return MeshRaycaster(self.obj.mesh_vertices, self.obj.mesh_faces)
+
+    @cached_property
+    def _images(self) -> tuple[np.ndarray, np.ndarray]:
+        depth, mask = self.given_depth, self.given_mask
+        if depth is None or mask is None:
+            pose = (self.pose.position, self.pose.quaternion)
+            cast_depth, cast_mask = self.raycaster.render(self.camera, pose)
+            depth = cast_depth if depth is None else depth
+            mask = cast_mask if mask is None else mask
+        return np.asarray(depth, dtype=np.float32), mask
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Perfect depth, float32 metres (ray cast on first use unless given)."""
+        return self._images[0]
+
+    @property
+    def mask(self) -> np.ndarray:
+        """The object's mask (ray cast on first use unless given)."""
+        return self._images[1]

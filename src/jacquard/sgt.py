@@ -29,8 +29,8 @@ from jacquard.formats.jacquard import JacquardDataset, JacquardScene
 from jacquard.io import write_text_atomic
 from jacquard.objects.types import PreparedObject
 from jacquard.predictions import Prediction, read_prediction_file
-from jacquard.scene import SceneRecord
-from jacquard.sim.trial import SceneState, run_trials
+from jacquard.scene import Scene, SceneRecord
+from jacquard.sim.trial import run_trials
 
 UNKNOWN_SCENE = "unknown_scene"
 SCENE_NOT_REBUILT = "scene_not_rebuilt"
@@ -211,8 +211,9 @@ def evaluate_sgt(
                 tried.append(i)
             except ValueError:
                 outcomes[i] = SGTOutcome(predictions[i], False, "no_surface")
-        results = run_trials(SceneState(obj, record.pose), poses, physics=record.physics,
-                             gripper=record.gripper, trial=record.trial)
+        scene = Scene.from_record(record, obj)
+        results = run_trials(scene.state, poses, physics=scene.physics, gripper=scene.gripper,
+                             trial=scene.trial)
         for i, r in zip(tried, results, strict=True):
             outcomes[i] = SGTOutcome(predictions[i], r.success, r.reason.value, r.lift)
         if progress:

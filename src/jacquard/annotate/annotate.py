@@ -18,14 +18,10 @@ from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
 from jacquard.config import (
     AnnotationConfig,
-    GripperConfig,
-    PhysicsConfig,
-    TrialConfig,
 )
 from jacquard.grasp import Grasp, GraspPose
-from jacquard.objects.types import PreparedObject
-from jacquard.sim.settle import ObjectPose
-from jacquard.sim.trial import SceneState, run_trials
+from jacquard.scene import Scene
+from jacquard.sim.trial import run_trials
 
 
 @dataclass
@@ -54,23 +50,14 @@ def jaw_pixels(camera: Camera, pose: GraspPose, jaw_m: float) -> float:
     return round(replace(pose, jaw=jaw_m).to_image(camera).jaw, 5)
 
 
-def annotate_scene(
-    obj: PreparedObject,
-    pose: ObjectPose,
-    camera: Camera,
-    depth: np.ndarray,
-    mask: np.ndarray,
-    rng: np.random.Generator,
-    config: AnnotationConfig | None = None,
-    physics: PhysicsConfig | None = None,
-    gripper: GripperConfig | None = None,
-    trial: TrialConfig | None = None,
-) -> Annotation:
-    """Successful grasps of one settled scene. ``depth`` must be the float32 image that is written."""
+def annotate_scene(scene: Scene, rng: np.random.Generator,
+                   config: AnnotationConfig | None = None) -> Annotation:
+    """Successful grasps of one settled scene, tried in its own simulation (physics, gripper, trial),
+    on its depth image as written (float32)."""
     config = config or AnnotationConfig()
-    physics, gripper, trial = physics or PhysicsConfig(), gripper or GripperConfig(), trial or TrialConfig()
-    depth = np.asarray(depth, dtype=np.float32)
-    scene = SceneState(obj, pose)
+    camera, depth, mask = scene.camera, np.asarray(scene.depth, dtype=np.float32), scene.mask
+    physics, gripper, trial = scene.physics, scene.gripper, scene.trial
+    state = scene.state
     sizes = sorted(gripper.jaw_sizes)
     first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
 
@@ -92,7 +79,7 @@ def annotate_scene(
             part = chunk[b : b + config.batch]
             batch = [(g, p) for g, p in part if not kept_grasps.covers(g)]
             skipped += len(part) - len(batch)
-            out = run_trials(scene, [p for _, p in batch], physics=physics, gripper=gripper,
+            out = run_trials(state, [p for _, p in batch], physics=physics, gripper=gripper,
                              trial=trial, jaw=first, nthread=config.threads) if batch else []
             results += out
             for (g, p), r in zip(batch, out, strict=True):
@@ -110,7 +97,7 @@ def annotate_scene(
     # Pass 2: each kept position with every other jaw size.
     others = [s for s in sizes if s != first]
     tries = [(i, s) for i in range(len(kept)) for s in others]
-    results2 = run_trials(scene, [replace(kept[i][1], jaw=s) for i, s in tries], physics=physics,
+    results2 = run_trials(state, [replace(kept[i][1], jaw=s) for i, s in tries], physics=physics,
                           gripper=gripper, trial=trial, nthread=config.threads) if tries else []
     extra: dict[int, list[float]] = {}
     for (i, s), r in zip(tries, results2, strict=True):

@@ -28,10 +28,9 @@ from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
 from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.outcome import SceneOutcome, outcome_from_scene_json
-from jacquard.raycast import MeshRaycaster
 from jacquard.render.images import render_images
 from jacquard.render.rerender import rerender_scene
-from jacquard.scene import SceneRecord
+from jacquard.scene import Scene, SceneRecord
 from jacquard.seeds import derive_seed
 from jacquard.sim.settle import ObjectPose, SettleResult, settle
 from jacquard.store import StoredObject, put_object
@@ -51,6 +50,12 @@ def settle_scene(obj: PreparedObject, k: int, config: GenerateConfig) -> tuple[i
     """Scene ``k`` of an object dropped and settled as generation does: (its settle seed, the result)."""
     seed = derive_seed(config.seed, obj.name, k, "settle")
     return seed, settle(obj, seed, config.physics, config.settle)
+
+
+def scene_at_rest(obj: PreparedObject, pose: ObjectPose, config: GenerateConfig) -> Scene:
+    """The settled scene as generation sees it: the object at ``pose``, the Jacquard camera at the
+    configured resolution, the configured simulation."""
+    return Scene(obj, pose, jacquard_camera(config.resolution), config.physics, config.gripper, config.trial)
 
 
 def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
@@ -82,16 +87,13 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     timing["settle"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    camera = jacquard_camera(config.resolution)
-    raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
-    depth, mask = raycaster.render(camera, (result.pose.position, result.pose.quaternion))
-    depth = depth.astype(np.float32)
+    scene = scene_at_rest(obj, result.pose, config)
+    scene.depth  # noqa: B018  (ray cast now, timed as its own stage)
     timing["raycast"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     annotate_seed = derive_seed(config.seed, obj.name, k, "annotate")
-    ann = annotate_scene(obj, result.pose, camera, depth, mask, np.random.default_rng(annotate_seed),
-                         config.annotation, config.physics, config.gripper, config.trial)
+    ann = annotate_scene(scene, np.random.default_rng(annotate_seed), config.annotation)
     timing["annotate"] = time.perf_counter() - t0
     outcome = SceneOutcome(obj.name, k, "ok" if ann.grasps else "no_grasps", len(ann.grasps),
                            ann.stats["positions"], timing, stats=ann.stats, size=object_size_record(obj))
@@ -101,17 +103,17 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
 
     # The object goes into the dataset's store before any scene names it.
     stored = put_object(out, obj)
-    record = scene_record(obj, k, result.pose, camera, config,
-                          {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed}, stored,
-                          annotation=config.annotation.model_dump(mode="json"), settling=result.to_dict(),
-                          grasps=ann.pose_records(), stats=ann.stats)
+    scene.record = scene_record(obj, k, scene.pose, scene.camera, config,
+                                {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
+                                stored, annotation=config.annotation.model_dump(mode="json"),
+                                settling=result.to_dict(), grasps=ann.pose_records(), stats=ann.stats)
     images: dict[str, np.ndarray] = {}
     if config.render.enabled:
-        images = render_images(record, obj, raycaster, mask, config.render, timing)
+        images = render_images(scene, config.render, timing)
     t0 = time.perf_counter()
     # write_scene writes grasps.txt last: the scene becomes visible only once complete.
-    write_scene(out, obj.name, k, perfect_depth=depth, mask=mask, grasps=ann.grasps,
-                scene_info=record.to_dict(), **images)
+    write_scene(out, obj.name, k, perfect_depth=scene.depth, mask=scene.mask, grasps=ann.grasps,
+                scene_info=scene.record.to_dict(), **images)
     timing["write"] = time.perf_counter() - t0
     return outcome
 

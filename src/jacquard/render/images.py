@@ -11,11 +11,9 @@ import time
 import numpy as np
 
 from jacquard.config import RenderConfig, RenderSettings
-from jacquard.objects.types import PreparedObject
-from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer, RenderError
 from jacquard.render.stereo import render_stereo_depth
-from jacquard.scene import SceneRecord
+from jacquard.scene import Scene
 
 _renderer = None
 
@@ -29,9 +27,12 @@ def shared_renderer(config: RenderConfig):
     return _renderer
 
 
-def render_images(record: SceneRecord, obj: PreparedObject, raycaster: MeshRaycaster, mask: np.ndarray,
-                  settings: RenderSettings, timing: dict[str, float]) -> dict[str, np.ndarray]:
-    """RGB from Blender (checked against the geometry's mask) and stereo depth, as write_scene parts."""
+def render_images(scene: Scene, settings: RenderSettings, timing: dict[str, float]) -> dict[str, np.ndarray]:
+    """RGB from Blender (checked against the scene's ray-cast mask) and stereo depth, as write_scene
+    parts. The scene needs its record (what the renderer reads)."""
+    if scene.record is None:
+        raise ValueError("render_images: the scene has no record yet")
+    record, obj, mask = scene.record, scene.obj, scene.mask
     renderer = shared_renderer(settings.blender)
     t0 = time.perf_counter()
     result = renderer.render(record, obj)
@@ -44,6 +45,6 @@ def render_images(record: SceneRecord, obj: PreparedObject, raycaster: MeshRayca
     t0 = time.perf_counter()
     ir = "raycast" if settings.ir == "raycast" else (
         lambda rec, o, stereo: renderer.render_ir_pair(rec, o, stereo))
-    stereo = render_stereo_depth(record, obj, settings.stereo, ir, raycaster=raycaster)
+    stereo = render_stereo_depth(record, obj, settings.stereo, ir, raycaster=scene.raycaster)
     timing["stereo"] = time.perf_counter() - t0
     return {"rgb": result.rgb, "stereo_depth": stereo}

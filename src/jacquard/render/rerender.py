@@ -24,9 +24,8 @@ from jacquard.errors import DataError
 from jacquard.formats.jacquard import open_scene, write_scene
 from jacquard.grasp import Grasp
 from jacquard.objects.types import PreparedObject
-from jacquard.raycast import MeshRaycaster
 from jacquard.render.images import render_images
-from jacquard.scene import SceneRecord
+from jacquard.scene import Scene, SceneRecord
 from jacquard.store import copy_object
 
 
@@ -40,31 +39,32 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
     seconds of the render stages.
     """
 
-    scene = open_scene(scene_json)
-    record = SceneRecord.from_dict(scene.scene_info, str(scene.path("scene")))
-    source_root = scene.folder.parent
+    files = open_scene(scene_json)
+    record = SceneRecord.from_dict(files.scene_info, str(files.path("scene")))
+    source_root = files.folder.parent
     if obj is None:
-        obj = record.rebuild_object(source_root, str(scene.path("scene")))
+        obj = record.rebuild_object(source_root, str(files.path("scene")))
     width = record.camera.width
     resolution = resolution or width
     same_size = resolution == width
     if not same_size and out_root is None:
-        raise DataError(scene.path("scene"), f"rendering at {resolution} px instead of {width} px "
+        raise DataError(files.path("scene"), f"rendering at {resolution} px instead of {width} px "
                                              "changes every file: give an output root (--out)")
     root = Path(out_root) if out_root is not None else source_root
-    raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
     if same_size:
-        depth, mask, grasps = scene.perfect_depth, scene.mask, scene.grasps
+        scene = Scene.from_record(record, obj, files.perfect_depth, files.mask)
+        grasps = files.grasps
     else:
         record = replace(record, camera=record.camera.with_resolution(resolution))
-        depth, mask = raycaster.render(record.camera, (record.pose.position, record.pose.quaternion))
+        scene = Scene.from_record(record, obj)  # depth and mask ray cast at the new resolution
         factor = resolution / width
-        grasps = [Grasp(*np.round(g.resized(factor).as_tuple(), 5)) for g in scene.grasps]
-    images = render_images(record, obj, raycaster, mask, settings, {} if timing is None else timing)
-    if same_size and root.resolve() == scene.folder.parent.resolve():  # in place: the rest is unchanged
-        return write_scene(root, scene.obj_id, scene.k, **images).prefix
+        grasps = [Grasp(*np.round(g.resized(factor).as_tuple(), 5)) for g in files.grasps]
+    images = render_images(scene, settings, {} if timing is None else timing)
+    if same_size and root.resolve() == files.folder.parent.resolve():  # in place: the rest is unchanged
+        return write_scene(root, files.obj_id, files.k, **images).prefix
     if record.stored is not None:  # the other root gets the object too: it stays self-contained
         copy_object(source_root, record.stored, root)
-    written = write_scene(root, scene.obj_id, scene.k, perfect_depth=depth, mask=mask, grasps=grasps,
+    written = write_scene(root, files.obj_id, files.k, perfect_depth=scene.depth, mask=scene.mask,
+                          grasps=grasps,
                           scene_info=json.loads(json.dumps(record.to_dict())), **images)
     return written.prefix
