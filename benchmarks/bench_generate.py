@@ -48,14 +48,16 @@ from pathlib import Path
 
 import numpy as np
 
-from jacquard.annotate.annotate import AnnotationConfig, annotate_scene
-from jacquard.annotate.sampler import SamplerConfig
+from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.cpus import process_cpu_count, process_cpus
-from jacquard.generate import GenerateConfig, GenerateSummary, prepare_scene_object, settle_scene
 from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.outcome import GenerateSummary
 from jacquard.pipeline.run import generate_dataset
+from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
+from jacquard.scene import Scene
 
 JACQUARD_SCENES = 54_000
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
@@ -88,8 +90,9 @@ def trial_workload(candidates: int = 100, spec: str = "builtin:5", index: int = 
     obj, pose, camera, depth, mask, config = _workload_scene(spec, index)
     annotation = AnnotationConfig(sampler=SamplerConfig(candidates=candidates), stale_chunks=0)
     t0 = time.perf_counter()
-    annotate_scene(obj, pose, camera, depth, mask, np.random.default_rng(0), annotation,
-                   config.physics, config.gripper, config.trial)
+    scene = Scene(obj, pose, camera, config.physics, config.gripper, config.trial, given_depth=depth,
+                  given_mask=mask)
+    annotate_scene(scene, np.random.default_rng(0), annotation)
     return time.perf_counter() - t0
 
 
