@@ -27,6 +27,7 @@ from jacquard.render.stereo import (
     scene_depth_range,
     stereo_depth,
     stereo_seed,
+    textureless,
 )
 from jacquard.scene import SceneRecord
 from jacquard.sim.settle import ObjectPose
@@ -130,13 +131,10 @@ def test_invalid_pixels_are_exactly_minus_one(box_result):
 
 @pytest.mark.parametrize("with_box", [False, True])
 def test_no_invalid_band_at_image_edges(with_box):
-    """The default rig at Jacquard's distance: the IR views cover the RGB view with room to spare.
-
-    The texture filter is off: tuned at 1024 px, at 256 px it rejects the dimmest, farthest rows,
-    which is not what this test is about.
-    """
+    """The default rig at Jacquard's distance: the IR views cover the RGB view with room to spare
+    (texture filter on: at 256 px the table's dots stand well above its noise-level threshold)."""
     camera = jacquard_camera(RES)
-    config = StereoConfig(sgm=SGMConfig(texture_threshold=0.0))
+    config = StereoConfig()
     if with_box:
         box, rc, pose = _box_scene((0.3, 0.2, 0.1), xy=(-0.2, 0.0))  # near the left edge
         stereo = _stereo(camera, config, rc, pose, box.vertices)
@@ -145,6 +143,27 @@ def test_no_invalid_band_at_image_edges(with_box):
     invalid = stereo == -1.0
     for edge in (invalid[:, :2], invalid[:, -2:], invalid[:2, :], invalid[-2:, :]):
         assert edge.mean() < 0.05
+
+
+@pytest.mark.parametrize("resolution", [512, 1024])
+def test_texture_filter_rejects_shadows_not_dim_dots(resolution):
+    """The filter's threshold sits just above the sensor noise: a shadow (ambient light and noise
+    only) is textureless at every resolution; the table lit at 40% of the projector's power (dots
+    seen at ~66° incidence) is not, nor at full power; the same holds for full power at 256 px."""
+    camera = jacquard_camera(resolution)
+    sgm = SGMConfig()
+
+    def textureless_fraction(camera, power_w):
+        left, _right = render_ir_pair(camera, StereoConfig(projector_power_w=power_w), seed=0)
+        return textureless(left, sgm).mean()
+
+    assert textureless_fraction(camera, 1e-6) > 0.999
+    assert textureless_fraction(camera, 0.4 * StereoConfig().projector_power_w) < 0.05
+    assert textureless_fraction(camera, StereoConfig().projector_power_w) < 0.01
+    small = jacquard_camera(256)
+    assert textureless_fraction(small, 1e-6) > 0.999
+    assert textureless_fraction(small, StereoConfig().projector_power_w) < 0.01
+    assert not textureless(np.zeros((8, 8)), SGMConfig(texture_threshold=0.0)).any()  # 0: filter off
 
 
 def test_registration_puts_the_box_where_the_rgb_camera_sees_it(box_result, near_camera):

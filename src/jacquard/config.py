@@ -482,6 +482,32 @@ class SGMConfig(BaseModel):
     the stereo depth matches real Jacquard's invalid fractions and errors (see
     ``benchmarks/bench_stereo_fidelity.py``); sizes in pixels are given for 1024 px and scaled with
     the image width where noted.
+
+    The texture filter (``texture_threshold``) sits just above the IR sensor's noise (1.6 ×
+    ``StereoConfig.noise_sigma``; a 5 × 5 block's s.d. of pure noise scatters by ~14%, so no shadow
+    block passes): what it removes is projector shadows, never dim dots, which SGM matches well
+    (grazing-lit sphere rims and box sides). Measured with ``benchmarks/bench_stereo_fidelity.py``'s
+    figures, 1024², medians over scenes (invalid % of the image / of object pixels / of the object's
+    interior, 3 px in from its edge; MAE mm image / object):
+
+    ====================  ================================  ================================
+    texture_threshold     27 real meshes, 44 scenes         built-in, 16 scenes
+    ====================  ================================  ================================
+    0.032 (old)           0.18 / 6.33 / 4.48; 2.21 / 2.88   0.095 / 1.95 / 0.60; 2.20 / 2.75
+    0.0144 (-10%)         0.061 / 2.25 / 0.74; 2.21 / 3.04  0.011 / 0.54 / 0.02; 2.20 / 2.88
+    **0.016**             0.064 / 2.34 / 0.85; 2.21 / 2.96  0.013 / 0.56 / 0.04; 2.20 / 2.85
+    0.0176 (+10%)         0.067 / 2.44 / 0.93; 2.21 / 2.96  0.016 / 0.70 / 0.05; 2.20 / 2.84
+    off                   0.058 / 1.92 / 0.60; 2.21 / 3.15  0.008 / 0.53 / 0.02; 2.20 / 2.96
+    ====================  ================================  ================================
+
+    Real Jacquard (48 samples): 0.18 / 2.41 / 0.33; 2.3 / 3.2. Half its invalid image pixels
+    (0.08% of the image, in every sample) are a band at the left image edge, which this rig does not
+    have by design (its IR views cover the RGB view); without that band real is 0.088% of the image,
+    which 0.016 meets within ×1.5. A relative filter (s.d. < 0.30 × block mean) reached 0.14% of the
+    image only by invalidating the dimmest table regions, failed at 256 px, where the dots blur below
+    a pixel, and is sharp (0.30 → 0.35: 0.14% → 0.96% of the image). At 256 px the default table is
+    fully valid (0.032: 77%); dots at 40% brightness pass at 512 px and 1024 px but not at 256 px,
+    where their blurred contrast is within the noise.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -500,8 +526,9 @@ class SGMConfig(BaseModel):
     )
     pre_filter_cap: int = Field(31, ge=1, le=63, description="clip of the x-derivative prefilter")
     texture_threshold: float = Field(
-        0.032, ge=0, description="pixels whose block in the left image varies less than this (s.d., [0, 1] "
-        "intensities) are invalid, as a sensor's texture filter: projector shadows hold no dots"
+        0.016, ge=0, description="pixels whose block in the left image varies less than this (s.d., [0, 1] "
+        "intensities) are invalid, as a sensor's texture filter: projector shadows hold no dots (1.6 × the "
+        "sensor noise s.d.; see the class docstring)"
     )
     speckle_window_px: int = Field(
         200, ge=0, description="blobs smaller than this are invalidated (at 1024 px; scaled by area)"

@@ -22,8 +22,10 @@ Defaults were tuned so that the stereo depth reproduces real Jacquard's figures 
 * the plane's errors are horizontal stripes of SGBM's sub-pixel bias (pixel locking), which a dense
   pattern (300k dots, about 4 per 5 × 5 block) and a 5-pixel block reproduce.
 
-The texture threshold trades invalid table pixels (shadow bands) against invalid object pixels; it
-was set on the benchmark's built-in scenes. At 512 px the same settings give about twice the depth
+The texture threshold sits just above the sensor noise, so that it invalidates shadows, not dim
+dots on surfaces lit at grazing incidence (real Jacquard's invalid object pixels are at the
+silhouette: 85% within 3 px of the mask's edge); it was set on real-mesh scenes (figures in
+:class:`~jacquard.config.SGMConfig`). At 512 px the same settings give about twice the depth
 error (half the disparity resolution) and far fewer invalid pixels: the defaults are for 1024².
 Geometric limit: at the RGB view's left edge the right IR camera sees only surfaces farther than
 ~1.30 m, so an object more than ~20 cm tall touching that edge is invalid there (the table never is).

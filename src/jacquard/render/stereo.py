@@ -51,6 +51,7 @@ __all__ = [
     "render_stereo_depth",
     "scene_depth_range",
     "stereo_depth",
+    "textureless",
 ]
 
 # Renders the IR pair (left, right; float in [0, 1]) of a scene; e.g. a wrapper of the Blender renderer.
@@ -124,9 +125,20 @@ def match(left: np.ndarray, right: np.ndarray, sgm: SGMConfig, min_disparity: in
         a2, b2 = _pad_left(cv2.flip(_to_u8(right), 1), pad), _pad_left(cv2.flip(_to_u8(left), 1), pad)
         right_disparity = cv2.flip(_disparity(matcher.compute(a2, b2)[:, pad:], min_disparity), 1)
         disparity = _lr_consistent(disparity, right_disparity, sgm.lr_check_px)
-    if sgm.texture_threshold > 0:
-        disparity[_local_sd(_to_u8(left), sgm.block_size) < sgm.texture_threshold * 255.0] = np.nan
+    disparity[textureless(left, sgm)] = np.nan
     return disparity
+
+
+def textureless(image: np.ndarray, sgm: SGMConfig) -> np.ndarray:
+    """Pixels (H, W bool) whose matching block holds no dots: the sensor's texture filter.
+
+    A block is textureless where its intensity s.d. is below ``sgm.texture_threshold``, a small
+    multiple of the sensor noise: a projector shadow (ambient light and noise only) is, dots lit at
+    grazing incidence, dim but above the noise, are not. ``image``: float in [0, 1] or uint8.
+    """
+    if sgm.texture_threshold <= 0:
+        return np.zeros(np.shape(image), bool)
+    return _local_sd(_to_u8(image), sgm.block_size) < sgm.texture_threshold * 255.0
 
 
 def _local_sd(image: np.ndarray, size: int) -> np.ndarray:
