@@ -180,8 +180,10 @@ def main() -> None:
     for k in FIGURES:
         if k in ours_stereo:
             ratio = ours_stereo[k] / real_stereo[k]
+            # the whole-image figure includes real's left-edge band, which our rig does not have by design
+            judged = k != "invalid_image_%"
             row(f"stereo {k}", f"{ours_stereo[k]:.3g} (×{ratio:.2f})", f"{real_stereo[k]:.3g}",
-                1 / 1.5 <= ratio <= 1.5)
+                (1 / 1.5 <= ratio <= 1.5) if judged else None)
     for k, real in REAL_OPENINGS.items():
         if openings.get(k) is not None:
             ok = abs(openings[k] - real) <= 0.1 if k.startswith("ratio") else None

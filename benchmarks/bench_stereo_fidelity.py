@@ -42,8 +42,16 @@ from jacquard.scene import SceneRecord
 from jacquard.seeds import derive_seed
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
-FIGURES = ("invalid_image_%", "invalid_object_%", "mae_image_mm", "mae_object_mm")
-REAL = {"invalid_image_%": 0.18, "invalid_object_%": 2.4, "mae_image_mm": 2.3, "mae_object_mm": 3.2}
+FIGURES = ("invalid_image_%", "invalid_image_no_left_band_%", "invalid_object_%", "mae_image_mm",
+           "mae_object_mm")
+REAL = {"invalid_image_%": 0.18, "invalid_image_no_left_band_%": 0.10, "invalid_object_%": 2.4,
+        "mae_image_mm": 2.3, "mae_object_mm": 3.2}
+# Half of real Jacquard's invalid image pixels (0.18%) lie in the leftmost eighth of the columns: a
+# band along the left edge (its two leftmost columns are 13.7% invalid), where its sensor's other
+# camera did not see. Our rig covers the whole RGB view by design (tests/test_stereo.py
+# ::test_no_invalid_band_at_image_edges), so the fair image figure leaves those columns out (real:
+# 0.10% of the remaining pixels).
+LEFT_BAND = 1 / 8
 TOLERANCE = 1.5
 Scene = tuple[SceneRecord, PreparedObject, MeshRaycaster, np.ndarray, np.ndarray]
 
@@ -56,6 +64,7 @@ def figures(stereo: np.ndarray, perfect: np.ndarray, mask: np.ndarray) -> dict[s
     border = max(invalid[:, :2].mean(), invalid[:, -2:].mean(), invalid[:2].mean(), invalid[-2:].mean())
     return {
         "invalid_image_%": 100 * invalid.mean(),
+        "invalid_image_no_left_band_%": 100 * invalid[:, int(invalid.shape[1] * LEFT_BAND):].mean(),
         "invalid_object_%": 100 * invalid[mask].mean() if mask.any() else float("nan"),
         "mae_image_mm": 1000 * error[valid].mean(),
         "mae_object_mm": 1000 * error[valid & mask].mean() if (valid & mask).any() else float("nan"),
