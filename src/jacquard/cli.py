@@ -275,6 +275,218 @@ def upgrade(
         raise typer.Exit(2)
 
 
+# --- learning (torch is imported inside these commands only) ---------------------------------------
+
+
+def _training_bar(total: int | None = None):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(), TextColumn("eta"),
+                    TimeRemainingColumn(), console=err_console)
+
+
+def _percent(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2%}"
+
+
+def print_evaluation(title: str, figures: dict) -> None:
+    """Accuracy of the predictions beside the mask baseline's, by each metric computed."""
+    t = Table(title=title)
+    for name in ("metric", "predictions", "mask baseline", "images"):
+        t.add_column(name, justify="left" if name == "metric" else "right")
+    t.add_row("rectangle (IoU > 25%, angle < 30°)", _percent(figures["rect_accuracy"]),
+              _percent(figures["baseline_rect_accuracy"]), str(figures["images"]))
+    if figures["sgt_accuracy"] is not None or figures["sgt_trials"] is not None:
+        t.add_row("SGT (simulated grasp trials)", _percent(figures["sgt_accuracy"]),
+                  _percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]))
+    console.print(t)
+    if figures["sgt_unjudged"]:
+        err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
+                          "by SGT; they are left out of its accuracy", highlight=False, soft_wrap=True)
+    if figures["unknown_scenes"]:
+        names = figures["unknown_scenes"]
+        err_console.print(f"[bold yellow]warning:[/] {len(names)} predicted scenes are not in the dataset "
+                          f"(left out): {', '.join(names[:5])}", highlight=False, soft_wrap=True)
+
+
+def _check_choice(value: str, choices: tuple[str, ...], hint: str) -> None:
+    if value not in choices:
+        raise typer.BadParameter(f"choose from {', '.join(choices)}", param_hint=hint)
+
+
+@app.command()
+def train(
+    data: Path = typer.Option(..., "--data", help="Dataset root to train on."),
+    fmt: str | None = typer.Option(None, "--format", help="jacquard (default) or cornell."),
+    model: str | None = typer.Option(None, "--model", help="grconv (default, GR-ConvNet family) or alexnet."),
+    input_kind: str | None = typer.Option(None, "--input", help="rgb, depth or rgbd (default)."),
+    input_size: int | None = typer.Option(None, "--input-size", min=16, help="Input px (model default 224)."),
+    depth: str | None = typer.Option(None, "--depth", help="perfect (default) or stereo depth."),
+    split: str | None = typer.Option(None, "--split", help="object (default) or image-wise split."),
+    folds: int | None = typer.Option(None, "--folds", min=2, help="Folds of the split (5)."),
+    fold: int | None = typer.Option(None, "--fold", min=0, help="The held-out fold (0)."),
+    iterations: int | None = typer.Option(None, "--iterations", min=1, help="Training iterations (1000)."),
+    batch: int | None = typer.Option(None, "--batch", min=1, help="Images per iteration (8)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of split, initialisation and data order (0)."),
+    augment: bool | None = typer.Option(None, "--augment/--no-augment", help="Augmentation (default on)."),
+    textures: Path | None = typer.Option(None, "--textures", help="Folder of background images."),
+    pretrained: Path | None = typer.Option(None, "--pretrained", help="torchvision AlexNet state dict."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    out: Path = typer.Option(Path("run"), "--out", help="Run folder (must be empty unless --resume)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+) -> None:
+    """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
+    from jacquard.learn.train import TrainConfig
+    from jacquard.learn.train import train as run_training
+
+    options = {"data": str(data.resolve()), "fmt": fmt, "model": model, "input_kind": input_kind,
+               "input_size": input_size, "depth": depth, "split": split, "folds": folds, "fold": fold,
+               "iterations": iterations, "batch": batch, "seed": seed, "augment": augment,
+               "textures": str(textures) if textures else None,
+               "pretrained": str(pretrained) if pretrained else None}
+    given = {k: v for k, v in options.items() if v is not None}
+    config = TrainConfig(**given)
+    with _training_bar() as bar:
+        task = bar.add_task("training", total=config.iterations, loss="-")
+        result = run_training(config, out, resume=resume, device=device, changes=given,
+                              on_iteration=lambda done, total, loss: bar.update(
+                                  task, completed=done, total=total, loss=f"{loss:.4g}"))
+    t = Table(title=f"trained {out}")
+    for name in ("iterations", "last loss", "held-out rect accuracy", "mask baseline"):
+        t.add_column(name, justify="right")
+    t.add_row(str(result.iterations), f"{result.last_loss:.4g}", _percent(result.heldout_rect_accuracy),
+              _percent(result.baseline_rect_accuracy))
+    console.print(t)
+
+
+@app.command()
+def evaluate(
+    data: Path = typer.Option(..., "--data", help="Dataset root to evaluate on."),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="A run folder of jacquard train."),
+    predictions: Path | None = typer.Option(
+        None, "--predictions", help="Another tool's predictions (GG-CNN / GR-ConvNet --jacquard-output, "
+        "CSV or JSON); the first per scene is its top-1."),
+    fmt: str | None = typer.Option(None, "--format", help="Dataset format: jacquard or cornell "
+                                   "(default: jacquard, or the run's)."),
+    metric: str = typer.Option("both", "--metric", help="rect, sgt or both (SGT needs scene files)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    show: Path | None = typer.Option(None, "--show", help="Write a picture per image into this folder."),
+    resolution: int | None = typer.Option(
+        None, "--resolution-of-predictions", min=1, help="Image size (px) --predictions were made at "
+        "(as for jacquard sgt: 1024 for --jacquard-output files, required on a dataset of another size)."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda (--checkpoint)."),
+) -> None:
+    """Top-1 rectangle and SGT accuracy of a run or of a predictions file, beside the mask baseline.
+
+    A run is evaluated on the held-out part of its split when --data is the data it trained on, and on
+    every image otherwise.
+    """
+    _check_choice(metric, ("rect", "sgt", "both"), "--metric")
+    if (checkpoint is None) == (predictions is None):
+        raise typer.BadParameter("give exactly one of --checkpoint RUN_DIR or --predictions FILE")
+    if checkpoint is not None:
+        from jacquard.learn.train import evaluate_run, load_run
+
+        run = load_run(checkpoint)
+        evaluation, heldout = evaluate_run(run, data, fmt, metric, device, show_dir=show)
+        what = f"{checkpoint} on {'the held-out part of ' if heldout else ''}{data}"
+    else:
+        from jacquard.learn.evaluate import EvalData, evaluate_predictions, predictions_in_image_pixels
+        from jacquard.predictions import read_prediction_file
+
+        dataset = EvalData(data, fmt or "jacquard")
+        preds = predictions_in_image_pixels(read_prediction_file(predictions), dataset, resolution)
+        evaluation = evaluate_predictions(dataset, preds, metric, show)
+        what = f"{predictions} on {data}"
+    figures = evaluation.to_dict()
+    if as_json:
+        typer.echo(json.dumps(figures))
+    else:
+        print_evaluation(f"top-1 accuracy: {what}", figures)
+
+
+@app.command()
+def predict(
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="A run folder of jacquard train."),
+    data: Path = typer.Option(..., "--data", help="Jacquard root to predict on."),
+    out: Path = typer.Option(..., "--out", help="Predictions file (--jacquard-output, 1024 px)."),
+    all_images: bool = typer.Option(False, "--all-images", help="Also the run's training images."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+) -> None:
+    """Top-1 grasp per image in the GG-CNN --jacquard-output format (which jacquard sgt reads).
+
+    Like the peers' files it is at 1024-px scale: give jacquard sgt --resolution-of-predictions 1024
+    on a dataset of another size. On the run's own data, only its held-out images unless --all-images.
+    """
+    from jacquard.learn.train import load_run, predict_file
+
+    n, heldout = predict_file(load_run(checkpoint), data, out, all_images, device)
+    console.print(f"wrote {n} predictions ({'held-out images' if heldout else 'every image'}) to {out}",
+                  highlight=False)
+
+
+@app.command()
+def crossval(
+    data: Path = typer.Option(..., "--data", help="Dataset root."),
+    fmt: str = typer.Option("jacquard", "--format", help="jacquard or cornell."),
+    model: str = typer.Option("grconv", "--model", help="grconv or alexnet."),
+    input_kind: str = typer.Option("rgbd", "--input", help="rgb, depth or rgbd."),
+    input_size: int | None = typer.Option(None, "--input-size", min=16, help="Input px (model default)."),
+    depth: str = typer.Option("perfect", "--depth", help="perfect or stereo."),
+    split: str = typer.Option("object", "--split", help="object or image."),
+    folds: int = typer.Option(5, "--folds", min=2, help="Folds: one training per fold."),
+    iterations: int = typer.Option(1000, "--iterations", min=1, help="Iterations per fold."),
+    batch: int = typer.Option(8, "--batch", min=1, help="Images per iteration."),
+    seed: int = typer.Option(0, "--seed", help="Seed."),
+    augment: bool = typer.Option(True, "--augment/--no-augment", help="Augmentation."),
+    metric: str = typer.Option("both", "--metric", help="rect, sgt or both."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    out: Path = typer.Option(Path("crossval"), "--out", help="Folder of the fold runs and crossval.json."),
+    resume: bool = typer.Option(False, "--resume", help="Continue: finished folds are not retrained."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """k-fold cross-validation: train and evaluate every fold; mean ± std of each accuracy."""
+    _check_choice(metric, ("rect", "sgt", "both"), "--metric")
+    from jacquard.learn.crossval import crossval as run_crossval
+    from jacquard.learn.train import TrainConfig
+
+    config = TrainConfig(data=str(data.resolve()), fmt=fmt, model=model, input_kind=input_kind,
+                         input_size=input_size, depth=depth, split=split, folds=folds, iterations=iterations,
+                         batch=batch, seed=seed, augment=augment)
+    with _training_bar() as bar:
+        task = bar.add_task("fold", total=iterations, loss="-")
+        result = run_crossval(
+            config, out, resume=resume, device=device, metric=metric,
+            on_fold=lambda i, k: bar.update(task, description=f"fold {i + 1}/{k}", completed=0),
+            on_iteration=lambda done, total, loss: bar.update(task, completed=done, loss=f"{loss:.4g}"))
+    if as_json:
+        typer.echo(json.dumps(result.to_dict()))
+        return
+    t = Table(title=f"{folds}-fold cross-validation ({split}-wise) of {model} on {data}")
+    t.add_column("fold")
+    for name in ("rect", "baseline rect", "SGT", "baseline SGT", "images"):
+        t.add_column(name, justify="right")
+    for f in result.folds:
+        t.add_row(str(f["fold"]), _percent(f["rect_accuracy"]), _percent(f["baseline_rect_accuracy"]),
+                  _percent(f["sgt_accuracy"]), _percent(f["baseline_sgt_accuracy"]), str(f["images"]))
+
+    def mean_std(key: str) -> str:
+        s = result.summary[key]
+        return "n/a" if s["mean"] is None else f"{s['mean']:.2%} ± {s['std']:.2%}"
+
+    t.add_row("mean ± std", *(mean_std(k) for k in ("rect_accuracy", "baseline_rect_accuracy", "sgt_accuracy",
+                                                    "baseline_sgt_accuracy")), "")
+    console.print(t)
+
+
 def main() -> None:
     """Entry point: user errors print in one line and exit 1, without a traceback."""
     try:

@@ -53,13 +53,18 @@ def grasp_colour(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]
     return bright, dark  # type: ignore[return-value]
 
 
-def draw_grasps(image: np.ndarray, grasps: Sequence[Grasp], width: int | None = None) -> np.ndarray:
-    """Draw rectangles on a copy of ``image``: thin bright opening sides, thick dark jaw sides."""
+def draw_grasps(image: np.ndarray, grasps: Sequence[Grasp], width: int | None = None,
+                colours: Sequence[tuple[int, int, int]] | None = None) -> np.ndarray:
+    """Draw rectangles on a copy of ``image``: thin bright opening sides, thick dark jaw sides.
+
+    ``colours``: one RGB colour per grasp for both sides (for example green / red for correct /
+    wrong); default: a distinct colour per grasp, darker on the jaw sides.
+    """
     im = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
     draw = ImageDraw.Draw(im)
     lw = width or max(1, round(im.width / 400))
     for i, g in enumerate(grasps):
-        bright, dark = grasp_colour(i)
+        bright, dark = grasp_colour(i) if colours is None else (colours[i], colours[i])
         c = [tuple(p) for p in g.corners().tolist()]
         draw.line([c[1], c[2]], fill=bright, width=lw)
         draw.line([c[3], c[0]], fill=bright, width=lw)
@@ -68,19 +73,33 @@ def draw_grasps(image: np.ndarray, grasps: Sequence[Grasp], width: int | None = 
     return np.asarray(im)
 
 
-def _label(panel: Image.Image, text: str) -> Image.Image:
+def label(panel: Image.Image, text: str) -> Image.Image:
     draw = ImageDraw.Draw(panel)
     draw.rectangle([0, 0, 8 + 7 * len(text), 16], fill=(0, 0, 0))
     draw.text((4, 2), text, fill=(255, 255, 255))
     return panel
 
 
-def _panel(image: np.ndarray | None, size: int, text: str) -> Image.Image:
+def panel(image: np.ndarray | None, size: int, text: str) -> Image.Image:
     if image is None:
         p = Image.new("RGB", (size, size), (90, 90, 90))
-        return _label(p, f"{text}: missing")
+        return label(p, f"{text}: missing")
     p = Image.fromarray(image).convert("RGB").resize((size, size), Image.Resampling.BILINEAR)
-    return _label(p, text)
+    return label(p, text)
+
+
+def base_image(scene: JacquardScene) -> tuple[np.ndarray | None, str]:
+    """The picture to draw grasps on, and its name: the RGB image, else (a geometry-only scene) the
+    height above the table shaded from the perfect depth, where the object stands out."""
+    if scene.has("rgb"):
+        return scene.rgb, "RGB"
+    if not scene.has("perfect_depth"):
+        return None, "RGB"
+    from jacquard.annotate.sampler import height_field
+
+    depth = scene.perfect_depth
+    height = height_field(dataset_camera(scene.folder.parent, depth.shape[1]), depth)
+    return colorize(-height, lo=-max(float(height.max()), 1e-3), hi=0.0), "height"
 
 
 def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) -> Image.Image:
@@ -89,32 +108,23 @@ def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) 
     grasps = scene.grasps if scene.has("grasps") else []
     if not all_jaws:
         grasps = [grp.grasps()[0] for grp in group_grasps(grasps)]  # the 2 cm row of each position
-    if scene.has("rgb"):
-        base, base_name = scene.rgb, "RGB"
-    elif depth is not None:
-        # Geometry-only scene: shade the height above the table, where the object stands out.
-        from jacquard.annotate.sampler import height_field
-
-        height = height_field(dataset_camera(scene.folder.parent, depth.shape[1]), depth)
-        base, base_name = colorize(-height, lo=-max(float(height.max()), 1e-3), hi=0.0), "height"
-    else:
-        base, base_name = None, "RGB"
+    base, base_name = base_image(scene)
     lo = hi = None
     if depth is not None:
         lo, hi = float(depth.min()), float(depth.max())
     panels = [
-        _panel(draw_grasps(base, grasps) if base is not None else None, size,
+        panel(draw_grasps(base, grasps) if base is not None else None, size,
                f"{scene.name}  {base_name} + {len(grasps)} grasps"),
-        _panel(colorize(depth, lo=lo, hi=hi) if depth is not None else None, size, "perfect depth"),
+        panel(colorize(depth, lo=lo, hi=hi) if depth is not None else None, size, "perfect depth"),
     ]
     if scene.has("stereo_depth"):
         stereo = scene.stereo_depth
-        panels.append(_panel(colorize(stereo, stereo != STEREO_INVALID, lo, hi), size,
+        panels.append(panel(colorize(stereo, stereo != STEREO_INVALID, lo, hi), size,
                              "stereo depth (black: invalid)"))
     else:
-        panels.append(_panel(None, size, "stereo depth"))
+        panels.append(panel(None, size, "stereo depth"))
     mask = (scene.mask.astype(np.uint8) * 255) if scene.has("mask") else None
-    panels.append(_panel(mask, size, "mask"))
+    panels.append(panel(mask, size, "mask"))
     row = Image.new("RGB", (size * len(panels), size))
     for i, p in enumerate(panels):
         row.paste(p, (i * size, 0))

@@ -1,0 +1,1 @@
+"""Learning: train and evaluate grasp detectors (torch is imported only inside this package)."""

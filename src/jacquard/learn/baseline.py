@@ -1,0 +1,50 @@
+"""The mask baseline: one grasp read off the object mask, no learning at all.
+
+Every accuracy a detector reports here is printed beside this baseline on the same images, because on
+single-object scenes it is already strong: a rectangle at the mask's centroid, closing along the mask's
+minor axis (the eigenvector of the pixel covariance with the smaller eigenvalue), opening 1.2 × the
+mask's width along that axis, jaw half the opening (as GG-CNN turns a width into a rectangle).
+
+The width is the mask's run through the centroid along the closing line
+(:func:`jacquard.annotate.openings.closing_widths`, the same measure the annotation writes openings
+from); when the centroid is in a hole or between two parts, the outer span across both sides; when
+the line meets the mask on one side only, the mask's extent projected on the minor axis.
+
+Needs numpy only (no torch), so evaluation of other tools' predictions stays light.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from jacquard.annotate.openings import closing_widths
+from jacquard.grasp import Grasp, normalize_angle
+
+OPENING_PER_WIDTH = 1.2
+JAW_PER_OPENING = 0.5
+
+
+def mask_baseline(mask: np.ndarray) -> Grasp | None:
+    """The baseline grasp of one mask, in the mask's pixels; None when the mask is empty."""
+    mask = np.asarray(mask, dtype=bool)
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    cx, cy = float(xs.mean()), float(ys.mean())
+    if len(xs) == 1:
+        theta = 0.0
+    else:
+        cov = np.cov(np.stack([xs - cx, ys - cy]).astype(float))
+        _, vectors = np.linalg.eigh(cov)  # ascending: column 0 is the minor axis
+        vx, vy = vectors[:, 0]
+        theta = normalize_angle(math.degrees(math.atan2(vy, vx)))
+    widths = closing_widths(mask, np.array([[cx, cy]]), np.array([theta]))
+    width = float(widths.width_px[0])
+    if not math.isfinite(width):
+        t = math.radians(theta)
+        along = (xs - cx) * math.cos(t) + (ys - cy) * math.sin(t)
+        width = float(along.max() - along.min()) + 1.0
+    opening = OPENING_PER_WIDTH * width
+    return Grasp(cx, cy, theta, opening, JAW_PER_OPENING * opening)
