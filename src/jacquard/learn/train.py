@@ -109,7 +109,7 @@ class TrainConfig:
 
     @property
     def checkpoint_interval(self) -> int:
-        return self.checkpoint_every or max(1, self.iterations // 10)
+        return self.checkpoint_every or max(10, self.iterations // 10)
 
     @property
     def eval_interval(self) -> int:
@@ -151,7 +151,7 @@ def make_augment(config: TrainConfig):
         return None
     from jacquard.learn.augment import Augment
 
-    return Augment(textures=config.textures) if config.textures else Augment()
+    return Augment(background_source=config.textures)
 
 
 def dataset_of(refs: list[ImageRef], model: GraspModel, depth: str, augment=None,

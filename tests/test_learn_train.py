@@ -1,0 +1,137 @@
+"""Training runs end to end on tiny data: run folder, bit-identical resume, bad input, predict → sgt."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("jacquard.learn.models")
+pytest.importorskip("jacquard.learn.data")
+
+from jacquard.errors import DataError, JacquardError  # noqa: E402
+from jacquard.learn import train as training  # noqa: E402
+from jacquard.learn.train import TrainConfig, TrainingError, load_run, train  # noqa: E402
+
+from .test_generate_sgt import run_cli, small_config  # noqa: E402
+
+TINY = {"input_size": 64, "batch": 2, "folds": 2, "augment": False, "log_every": 1}
+
+
+def config(root: Path, **kw) -> TrainConfig:
+    return TrainConfig(data=str(root), **{**TINY, "input_kind": "rgbd", "iterations": 4, **kw})
+
+
+@pytest.fixture(scope="module")
+def geometry(tmp_path_factory) -> Path:
+    """Three built-in objects, one scene each, 128 px, no render (depth and scene files)."""
+    from jacquard.generate import generate
+
+    out = tmp_path_factory.mktemp("train") / "data"
+    generate("builtin:3", out, small_config())
+    return out
+
+
+def test_run_folder_and_resume_is_bit_identical(tiny_dataset, tmp_path):
+    cfg = config(tiny_dataset, checkpoint_every=2, augment=True)
+    train(cfg, tmp_path / "straight", device="cpu")
+    run = tmp_path / "run"
+    train(replace(cfg, iterations=2), run, device="cpu")
+    for name in ("config.json", "split.json", "checkpoint.pt", "metrics.jsonl", "curves.png"):
+        assert (run / name).is_file(), name
+    train(cfg, run, resume=True, device="cpu", changes={"iterations": 4})
+    a, b = load_run(tmp_path / "straight"), load_run(run)
+    assert b.iteration == 4
+    for key, value in a.model.state_dict().items():
+        assert torch.equal(value, b.model.state_dict()[key]), key
+    def losses(folder: Path) -> list[float]:
+        return [r["loss"] for r in training.read_metrics(folder / "metrics.jsonl") if "loss" in r]
+
+    assert losses(run) == losses(tmp_path / "straight") and len(losses(run)) == 4
+
+
+def test_nothing_is_overwritten_and_resume_keeps_the_runs_settings(tiny_dataset, tmp_path):
+    run = tmp_path / "run"
+    train(config(tiny_dataset, iterations=2), run, device="cpu")
+    before = (run / "checkpoint.pt").read_bytes()
+    with pytest.raises(JacquardError, match="not empty"):
+        train(config(tiny_dataset, iterations=2), run, device="cpu")
+    with pytest.raises(JacquardError, match="input_kind: 'rgbd' → 'depth'"):
+        train(config(tiny_dataset), run, resume=True, device="cpu", changes={"input_kind": "depth"})
+    assert (run / "checkpoint.pt").read_bytes() == before
+
+
+def test_a_checkpoint_of_another_model_or_input_kind_is_refused(tiny_dataset, tmp_path):
+    train(config(tiny_dataset, iterations=1), tmp_path / "rgbd", device="cpu")
+    train(config(tiny_dataset, iterations=1, input_kind="depth"), tmp_path / "depth", device="cpu")
+    shutil.copy(tmp_path / "depth" / "checkpoint.pt", tmp_path / "rgbd" / "checkpoint.pt")
+    with pytest.raises(DataError, match="checkpoint of another model"):
+        load_run(tmp_path / "rgbd")
+    r = run_cli("evaluate", "--checkpoint", str(tmp_path / "rgbd"), "--data", str(tiny_dataset))
+    assert r.returncode == 1 and "checkpoint of another model" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_nan_loss_stops_in_one_line_and_keeps_the_last_good_checkpoint(tiny_dataset, tmp_path, monkeypatch):
+    # A learning rate that makes the weights overflow: the loss turns non-finite after a few steps.
+    monkeypatch.setitem(training.OPTIMIZERS, "grconv", training.OptimizerPlan("sgd", 1e30))
+    run = tmp_path / "run"
+    with pytest.raises(TrainingError, match="the loss became") as info:
+        train(config(tiny_dataset, iterations=50, checkpoint_every=1), run, device="cpu")
+    assert "\n" not in str(info.value)
+    kept = load_run(run)
+    assert all(torch.isfinite(v).all() for v in kept.model.state_dict().values() if v.is_floating_point())
+
+
+def test_an_empty_fold_or_empty_dataset_is_a_one_line_error(tiny_dataset, tmp_path):
+    r = run_cli("train", "--data", str(tiny_dataset), "--folds", "5", "--out", str(tmp_path / "r"),
+                "--iterations", "1", "--input-size", "64", "--device", "cpu")
+    assert r.returncode == 1 and "folds" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "r" / "checkpoint.pt").exists()
+    (tmp_path / "empty").mkdir()
+    r = run_cli("train", "--data", str(tmp_path / "empty"), "--out", str(tmp_path / "r2"), "--device", "cpu")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+
+
+def test_predict_then_jacquard_sgt_round_trip(geometry, tmp_path):
+    run, preds = tmp_path / "run", tmp_path / "pred.txt"
+    r = run_cli("train", "--data", str(geometry), "--input", "depth", "--input-size", "64", "--folds", "3",
+                "--iterations", "3", "--batch", "2", "--no-augment", "--out", str(run), "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("predict", "--checkpoint", str(run), "--data", str(geometry), "--out", str(preds),
+                "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    heldout = json.loads((run / "split.json").read_text())["test"]
+    assert preds.read_text().split("\n")[0::2][:-1] == heldout  # names in the peers' alternating lines
+    r = run_cli("sgt", "--dataset", str(geometry), "--predictions", str(preds), "--resolution-of-predictions",
+                "1024", "--json")
+    assert r.returncode == 0, r.stderr
+    sgt = json.loads(r.stdout)
+    assert sgt["trials"] == len(heldout) and sgt["unjudged"] == 0
+    # The run evaluated directly and its written predictions evaluated as a file agree.
+    direct = run_cli("evaluate", "--checkpoint", str(run), "--data", str(geometry), "--json",
+                     "--device", "cpu")
+    from_file = run_cli("evaluate", "--predictions", str(preds), "--data", str(geometry), "--json",
+                        "--resolution-of-predictions", "1024")
+    a, b = json.loads(direct.stdout), json.loads(from_file.stdout)
+    assert a["images"] == b["images"] == len(heldout)
+    assert a["rect_correct"] == b["rect_correct"]
+    assert a["sgt_accuracy"] == b["sgt_accuracy"] == sgt["success_rate"]
+    assert a["baseline_sgt_accuracy"] is not None
+
+
+def test_crossval_two_folds_reports_mean_and_std(tiny_dataset, tmp_path):
+    out = tmp_path / "cv"
+    r = run_cli("crossval", "--data", str(tiny_dataset), "--folds", "2", "--iterations", "2", "--batch", "2",
+                "--input-size", "64", "--no-augment", "--metric", "rect", "--out", str(out), "--json",
+                "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    assert [f["fold"] for f in result["folds"]] == [0, 1]
+    assert sum(f["images"] for f in result["folds"]) == 3  # every image held out exactly once
+    assert result["summary"]["rect_accuracy"]["folds"] == 2
+    assert result["summary"]["baseline_rect_accuracy"]["mean"] is not None
+    assert (out / "fold-1" / "checkpoint.pt").is_file() and (out / "crossval.json").is_file()
