@@ -1,0 +1,35 @@
+"""Which torch device a learning command runs on (``--device auto|cpu|cuda``)."""
+
+from __future__ import annotations
+
+import torch
+
+from jacquard.errors import JacquardError
+
+DEVICE_CHOICES = ("auto", "cpu", "cuda")
+
+
+def pick_device(name: str = "auto") -> torch.device:
+    """``auto``: the GPU when torch sees one, else the CPU; ``cpu``; ``cuda`` or ``cuda:N``.
+
+    Asking for a GPU that is not there is a one-line :class:`JacquardError`, not a torch traceback
+    at the first tensor moved.
+    """
+    text = name.strip().lower()
+    if text == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if text == "cpu":
+        return torch.device("cpu")
+    if text == "cuda" or text.startswith("cuda:"):
+        index = text.partition(":")[2]
+        if index and not index.isdigit():
+            raise JacquardError(f"--device {name!r}: expected cuda or cuda:N with N a GPU number")
+        if not torch.cuda.is_available():
+            raise JacquardError(f"--device {name}: torch sees no CUDA GPU here "
+                                f"(torch {torch.__version__}); use --device cpu or auto")
+        count = torch.cuda.device_count()
+        if index and int(index) >= count:
+            raise JacquardError(f"--device {name}: there are only {count} CUDA GPU(s) (cuda:0 to "
+                                f"cuda:{count - 1})")
+        return torch.device(text)
+    raise JacquardError(f"--device {name!r}: expected one of {', '.join(DEVICE_CHOICES)} (or cuda:N)")
