@@ -89,7 +89,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    devices = [d for d in args.devices.split(",") if d == "cpu" or (d == "cuda" and torch.cuda.is_available())]
+    wanted = args.devices.split(",")
+    devices = [d for d in wanted if d == "cpu" or (d == "cuda" and torch.cuda.is_available())]
     rows = []
     for dev in devices:
         for name in args.models.split(","):
