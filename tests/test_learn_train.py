@@ -36,6 +36,7 @@ def geometry(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_run_folder_and_resume_is_bit_identical(tiny_dataset, tmp_path):
     cfg = config(tiny_dataset, checkpoint_every=2, augment=True)
     train(cfg, tmp_path / "straight", device="cpu")
@@ -96,6 +97,7 @@ def test_an_empty_fold_or_empty_dataset_is_a_one_line_error(tiny_dataset, tmp_pa
     assert r.returncode == 1 and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_predict_then_jacquard_sgt_round_trip(geometry, tmp_path):
     run, preds = tmp_path / "run", tmp_path / "pred.txt"
     r = run_cli("train", "--data", str(geometry), "--input", "depth", "--input-size", "64", "--folds", "3",
