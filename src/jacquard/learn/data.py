@@ -45,7 +45,7 @@ INPUT_KINDS = ("rgb", "depth", "rgbd")
 CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4}
 FORMATS = ("jacquard", "cornell")
 DEPTHS = ("perfect", "stereo")
-DEFAULT_INPUT_SIZE = 224
+DEFAULT_SIZE = 224
 DEPTH_CLIP_M = 0.5
 CORNELL_OBJECTS_FILE = "z.txt"
 
@@ -213,7 +213,7 @@ class GraspDataset(torch.utils.data.Dataset):
     default for datasets larger than memory. Bad files raise :class:`DataError` naming the file.
     """
 
-    def __init__(self, refs: Sequence[ImageRef], input_kind: str = "rgbd", size: int = DEFAULT_INPUT_SIZE,
+    def __init__(self, refs: Sequence[ImageRef], input_kind: str = "rgbd", size: int = DEFAULT_SIZE,
                  depth: str = "perfect", augment: Augment | None = None, seed: int = 0, *,
                  cache: bool = False) -> None:
         if input_kind not in INPUT_KINDS:
