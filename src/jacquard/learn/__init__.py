@@ -1,0 +1,1 @@
+"""Training and evaluating grasp detectors (the only place torch is imported)."""
