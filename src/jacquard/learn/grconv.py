@@ -22,7 +22,12 @@ maximum of a map says where the rectangle's centre is, not only that a plateau c
 regions overlap, a pixel belongs to the rectangle of highest quality there. The angle maps hold
 (cos 2θ, sin 2θ) and the width map the opening divided by ``max_opening × input size`` (clipped to
 [0, 1]; 0.5 by default, 112 px at 224, like GG-CNN's 150 px at 300) on the pixels a rectangle owns,
-0 elsewhere. Loss: the sum over the four maps of the mean squared error over all pixels (GG-CNN's).
+0 elsewhere. Loss: the quality map's mean squared error over all pixels (GG-CNN's) plus every
+map's mean squared error over the pixels a rectangle owns. GG-CNN averages
+those over all pixels too, where the 0 targets off the rectangles outweigh the few on them: after a
+CPU-sized training (400 iterations of 8 images on 46 built-in scenes) its widths at the quality
+peaks were still ~3 px for 20-px rectangles and no held-out prediction passed the rectangle metric.
+Off the rectangles the angle and width are never read (prediction weights them by quality).
 
 Prediction (:func:`maps_to_grasps`): the quality map smoothed by a Gaussian (σ = ``blur_sigma`` px,
 2 by default, GG-CNN's); its local maxima, at least :func:`peak_separation` apart, are the grasps,
@@ -120,7 +125,11 @@ class GRConvNet(GraspModel):
     def loss(self, batch: Batch) -> torch.Tensor:
         self.check_images(batch.images)
         predicted = self(batch.images)
-        return ((predicted - self.targets(batch.grasps)) ** 2).mean(dim=(0, 2, 3)).sum()
+        target = self.targets(batch.grasps)
+        squared = (predicted - target) ** 2
+        owned = (target[:, QUALITY] > 0).unsqueeze(1).float()  # pixels some rectangle owns
+        on_rectangles = (squared * owned).sum(dim=(0, 2, 3)) / owned.sum().clamp(min=1.0)
+        return squared[:, QUALITY].mean() + on_rectangles.sum()
 
     @torch.no_grad()
     def predict_top_k(self, images: torch.Tensor, k: int = 1) -> list[list[Grasp]]:
