@@ -278,21 +278,6 @@ def upgrade(
 # --- learning (torch is imported inside these commands only) ---------------------------------------
 
 
-def _training_bar(total: int | None = None):
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(), TextColumn("eta"),
-                    TimeRemainingColumn(), console=err_console)
-
-
 def _percent(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.2%}"
 
@@ -346,6 +331,7 @@ def train(
     """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
     from jacquard.learn.train import TrainConfig
     from jacquard.learn.train import train as run_training
+    from jacquard.progress import training_progress
 
     options = {"data": str(data.resolve()), "fmt": fmt, "model": model, "input_kind": input_kind,
                "input_size": input_size, "depth": depth, "split": split, "folds": folds, "fold": fold,
@@ -354,7 +340,7 @@ def train(
                "pretrained": str(pretrained) if pretrained else None}
     given = {k: v for k, v in options.items() if v is not None}
     config = TrainConfig(**given)
-    with _training_bar() as bar:
+    with training_progress(err_console) as bar:
         task = bar.add_task("training", total=config.iterations, loss="-")
         result = run_training(config, out, resume=resume, device=device, changes=given,
                               on_iteration=lambda done, total, loss: bar.update(
@@ -457,11 +443,12 @@ def crossval(
     _check_choice(metric, ("rect", "sgt", "both"), "--metric")
     from jacquard.learn.crossval import crossval as run_crossval
     from jacquard.learn.train import TrainConfig
+    from jacquard.progress import training_progress
 
     config = TrainConfig(data=str(data.resolve()), fmt=fmt, model=model, input_kind=input_kind,
                          input_size=input_size, depth=depth, split=split, folds=folds, iterations=iterations,
                          batch=batch, seed=seed, augment=augment)
-    with _training_bar() as bar:
+    with training_progress(err_console) as bar:
         task = bar.add_task("fold", total=iterations, loss="-")
         result = run_crossval(
             config, out, resume=resume, device=device, metric=metric,

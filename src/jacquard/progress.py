@@ -125,3 +125,10 @@ def print_run_stopped(console: Console, stop: RunStopped) -> None:
     console.print("The run stopped: this is a bug in jacquard, not a problem with the object. Finished "
                   "scenes are kept; after the fix, the same command resumes.", highlight=False,
                   soft_wrap=True)
+
+
+def training_progress(console: Console) -> Progress:
+    """The bar of a training run: iterations done, the last loss (a ``loss`` field), time left."""
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(), TextColumn("eta"),
+                    TimeRemainingColumn(), console=console)
