@@ -302,3 +302,20 @@ def test_pick_device():
         assert pick_device("cuda").type == "cuda"
         with pytest.raises(JacquardError, match="only"):
             pick_device(f"cuda:{torch.cuda.device_count()}")
+
+
+def test_cached_samples_equal_fresh_loads_across_epochs(synthetic):
+    """The cache keeps the image before augmentation: later epochs augment it anew, as a fresh load does."""
+    refs = list_images(synthetic)[:3]
+    cached = GraspDataset(refs, "rgbd", 32, augment=Augment(), seed=4, cache=True)
+    fresh = GraspDataset(refs, "rgbd", 32, augment=Augment(), seed=4, cache=False)
+    images = []
+    for epoch in range(3):
+        cached.set_epoch(epoch)
+        fresh.set_epoch(epoch)
+        for i in range(len(refs)):
+            a, b = cached[i], fresh[i]
+            assert torch.equal(a.image, b.image)
+            assert np.array_equal(a.grasps, b.grasps)
+            images.append(a.image)
+    assert not torch.equal(images[0], images[len(refs)])  # epochs differ: the cache did not freeze them

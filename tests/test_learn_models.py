@@ -10,7 +10,13 @@ import torch
 
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp, angle_difference
-from jacquard.learn.alexnet import AlexNetGrasp, load_pretrained_alexnet, min_annotation_loss
+from jacquard.learn.alexnet import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    AlexNetGrasp,
+    load_pretrained_alexnet,
+    min_annotation_loss,
+)
 from jacquard.learn.data import Batch
 from jacquard.learn.encoding import decode_angle, decode_vectors, encode_angle, encode_grasps
 from jacquard.learn.grconv import GRConvNet, draw_targets, maps_to_grasps
@@ -112,18 +118,39 @@ def test_load_torchvision_alexnet_state_dict(torchvision_file, kind):
     assert sorted(loaded) == sorted(k for k in TORCHVISION_ALEXNET if k.startswith("features."))
     own = model.state_dict()
     for name in loaded:
-        if name != "features.0.weight":
+        if name not in ("features.0.weight", "features.0.bias"):
             assert torch.equal(own[name], state[name]), name
     conv1, imagenet = own["features.0.weight"], state["features.0.weight"]
-    blue = imagenet[:, 2]
+    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    blue = (imagenet / std)[:, 2]
     if kind == "depth":
-        assert torch.equal(conv1[:, 0], blue)
+        assert torch.allclose(conv1[:, 0], blue)
+        assert torch.equal(own["features.0.bias"], state["features.0.bias"])
     else:
-        assert torch.equal(conv1[:, :3], imagenet)
+        assert torch.allclose(conv1[:, :3], imagenet / std)
     if kind == "rgbd":
-        assert torch.equal(conv1[:, 3], blue)  # the depth channel got the blue filters
+        assert torch.allclose(conv1[:, 3], blue)  # the depth channel got the blue filters
     for k, v in model.head.state_dict().items():  # the classifier is ignored, the head untouched
         assert torch.equal(v, head_before[k])
+
+
+def test_pretrained_conv1_on_our_rgb_equals_imagenet_conv1_on_imagenet_normalised_rgb(torchvision_file):
+    """The folded conv1 sees ``v − ½`` and answers what ImageNet's conv1 answers on ``(v − mean)/std``."""
+    path, state = torchvision_file
+    model = AlexNetGrasp("rgb", 96, hidden=32)
+    load_pretrained_alexnet(model, path)
+    v = torch.rand(1, 3, 96, 96, generator=torch.Generator().manual_seed(5))
+    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    conv = model.features[0]
+    ours = conv(v - 0.5)
+    imagenet = torch.nn.functional.conv2d((v - mean) / std, state["features.0.weight"],
+                                          state["features.0.bias"], stride=conv.stride, padding=conv.padding)
+    inner = (slice(None), slice(None), slice(1, -1), slice(1, -1))  # away from the zero padding
+    assert torch.allclose(ours[inner], imagenet[inner], atol=1e-3 * float(imagenet.abs().max()))
+    assert not torch.allclose(conv(v - 0.5)[inner], torch.nn.functional.conv2d(
+        v - 0.5, state["features.0.weight"], state["features.0.bias"], stride=conv.stride,
+        padding=conv.padding)[inner], atol=1e-2)  # without the fold the answer would differ
 
 
 def test_load_pretrained_rejects_files_that_are_not_alexnet(tmp_path, torchvision_file):

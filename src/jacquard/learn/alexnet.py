@@ -14,7 +14,11 @@ and one grasp vector needs far fewer.
 
 Input. Channels RGB then depth. An RGB-D model's conv1 has four input channels; loading ImageNet
 weights copies the RGB filters and gives the depth channel a copy of the blue filters (the paper's
-choice: depth, normalised as the data module does, enters where blue did).
+choice: depth, normalised as the data module does, enters where blue did). ImageNet weights expect
+``(v − mean) / std`` per channel (v in [0, 1]; torchvision's mean and std), our data gives
+``u = v − ½``: the loader folds that difference into conv1 (weights ÷ std, bias + Σ w·(½ − mean)/std),
+so the pretrained filters see the activations they were trained on without a second normalisation
+in the data (:func:`fold_imagenet_normalisation`).
 
 Loss (the paper's equation): for each image, the minimum over its annotated grasps of the squared
 distance between the predicted and the annotated grasp vector, averaged over the batch's images that
@@ -132,7 +136,8 @@ def load_pretrained_alexnet(model: AlexNetGrasp, path: str | Path) -> list[str]:
     """Load the convolutions of a torchvision ImageNet AlexNet state dict file into ``model``.
 
     Only ``features.*`` is taken (the classifier is ignored). For each input channel of ``model``,
-    conv1 takes the ImageNet filters of R, G, B in order and, for depth, those of blue. Returns the
+    conv1 takes the ImageNet filters of R, G, B in order and, for depth, those of blue, with the
+    ImageNet input normalisation folded in (:func:`fold_imagenet_normalisation`). Returns the
     names loaded. A file that is not such a state dict raises DataError, and ``model`` is unchanged.
     """
     path = Path(path)
@@ -164,8 +169,32 @@ def load_pretrained_alexnet(model: AlexNetGrasp, path: str | Path) -> list[str]:
             raise DataError(path, f"{name} has shape {tuple(value.shape)}, AlexNet's is "
                                   f"{tuple(own[name].shape)}")
         loaded[name] = value.to(own[name].dtype)
+    if "features.0.weight" in loaded:
+        weight, bias = fold_imagenet_normalisation(state["features.0.weight"].to(torch.float64),
+                                                   state["features.0.bias"].to(torch.float64))
+        conv1 = weight[:, rgb_then_blue(model.input_kind)]
+        loaded["features.0.weight"] = conv1.to(own["features.0.weight"].dtype)
+        if model.input_kind != "depth":  # a depth-only conv1 sees no RGB: its bias stays ImageNet's
+            loaded["features.0.bias"] = bias.to(own["features.0.bias"].dtype)
     model.load_state_dict(loaded, strict=False)
     return list(loaded)
+
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)  # torchvision's ImageNet input normalisation, RGB
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def fold_imagenet_normalisation(weight: torch.Tensor,
+                                bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """ImageNet conv1 (64, 3, k, k) rewritten for our RGB input ``u = v − ½`` instead of
+    ``(v − mean) / std``: the same output wherever the filter does not overlap the zero padding.
+
+    ``w·(u + ½ − mean)/std + b = (w/std)·u + (b + Σ w·(½ − mean)/std)``.
+    """
+    mean = torch.tensor(IMAGENET_MEAN, dtype=weight.dtype).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, dtype=weight.dtype).view(1, 3, 1, 1)
+    folded = weight / std
+    return folded, bias + (weight * (0.5 - mean) / std).sum(dim=(1, 2, 3))
 
 
 def rgb_then_blue(input_kind: str) -> list[int]:

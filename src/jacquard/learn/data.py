@@ -48,6 +48,7 @@ DEPTHS = ("perfect", "stereo")
 DEFAULT_SIZE = 224
 DEPTH_CLIP_M = 0.5
 CORNELL_OBJECTS_FILE = "z.txt"
+CACHED_BYTES_PER_PIXEL = 8  # RGB (3) + depth (4) + mask (1) of one input pixel, as GraspDataset caches it
 
 
 # --- listing --------------------------------------------------------------------------------------
@@ -209,7 +210,7 @@ class GraspDataset(torch.utils.data.Dataset):
     """The images of ``refs`` as :class:`Sample` objects (module docstring for what is done to them).
 
     ``cache=True`` keeps each image's cropped and resized arrays in memory after its first load
-    (about ``S²·8`` bytes, 400 kB at 224 px), so epochs after the first read no file; off by
+    (``S²·CACHED_BYTES_PER_PIXEL`` bytes, 400 kB at 224 px), so epochs after the first read no file; off by
     default for datasets larger than memory. Bad files raise :class:`DataError` naming the file.
     """
 

@@ -39,7 +39,7 @@ from jacquard.errors import DataError, JacquardError
 from jacquard.grasp import Grasp
 from jacquard.io import atomic_path, read_text, write_text_atomic
 from jacquard.learn.baseline import mask_baseline
-from jacquard.learn.data import GraspDataset, ImageRef, Sample, collate, list_images
+from jacquard.learn.data import CACHED_BYTES_PER_PIXEL, GraspDataset, ImageRef, Sample, collate, list_images
 from jacquard.learn.device import pick_device
 from jacquard.learn.models import DEFAULT_INPUT_SIZE, GraspModel, build_model, model_from_config
 from jacquard.learn.split import Split, make_split
@@ -154,10 +154,17 @@ def make_augment(config: TrainConfig):
     return Augment(background_source=config.textures)
 
 
+CACHE_BYTES = 2 * 1024**3  # a dataset whose resized images fit in this is kept in memory
+
+
 def dataset_of(refs: list[ImageRef], model: GraspModel, depth: str, augment=None,
                seed: int = 0) -> GraspDataset:
+    """The images of ``refs`` as ``model`` sees them, cached in memory when they fit in
+    :data:`CACHE_BYTES` (the cache changes no sample: it only spares re-reading 1024² files, 0.1–0.4 s
+    each, every epoch)."""
+    cache = len(refs) * model.input_size**2 * CACHED_BYTES_PER_PIXEL <= CACHE_BYTES
     return GraspDataset(refs, input_kind=model.input_kind, size=model.input_size, depth=depth,
-                        augment=augment, seed=seed)
+                        augment=augment, seed=seed, cache=cache)
 
 
 def batch_positions(iteration: int, batch: int, n: int, seed: int) -> list[tuple[int, int]]:
