@@ -278,30 +278,6 @@ def upgrade(
 # --- learning (torch is imported inside these commands only) ---------------------------------------
 
 
-def _percent(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.2%}"
-
-
-def print_evaluation(title: str, figures: dict) -> None:
-    """Accuracy of the predictions beside the mask baseline's, by each metric computed."""
-    t = Table(title=title)
-    for name in ("metric", "predictions", "mask baseline", "images"):
-        t.add_column(name, justify="left" if name == "metric" else "right")
-    t.add_row("rectangle (IoU > 25%, angle < 30°)", _percent(figures["rect_accuracy"]),
-              _percent(figures["baseline_rect_accuracy"]), str(figures["images"]))
-    if figures["sgt_accuracy"] is not None or figures["sgt_trials"] is not None:
-        t.add_row("SGT (simulated grasp trials)", _percent(figures["sgt_accuracy"]),
-                  _percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]))
-    console.print(t)
-    if figures["sgt_unjudged"]:
-        err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
-                          "by SGT; they are left out of its accuracy", highlight=False, soft_wrap=True)
-    if figures["unknown_scenes"]:
-        names = figures["unknown_scenes"]
-        err_console.print(f"[bold yellow]warning:[/] {len(names)} predicted scenes are not in the dataset "
-                          f"(left out): {', '.join(names[:5])}", highlight=False, soft_wrap=True)
-
-
 def _check_choice(value: str, choices: tuple[str, ...], hint: str) -> None:
     if value not in choices:
         raise typer.BadParameter(f"choose from {', '.join(choices)}", param_hint=hint)
@@ -331,7 +307,7 @@ def train(
     """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
     from jacquard.learn.train import TrainConfig
     from jacquard.learn.train import train as run_training
-    from jacquard.progress import training_progress
+    from jacquard.progress import print_training_summary, training_progress
 
     options = {"data": str(data.resolve()), "fmt": fmt, "model": model, "input_kind": input_kind,
                "input_size": input_size, "depth": depth, "split": split, "folds": folds, "fold": fold,
@@ -345,12 +321,7 @@ def train(
         result = run_training(config, out, resume=resume, device=device, changes=given,
                               on_iteration=lambda done, total, loss: bar.update(
                                   task, completed=done, total=total, loss=f"{loss:.4g}"))
-    t = Table(title=f"trained {out}")
-    for name in ("iterations", "last loss", "held-out rect accuracy", "mask baseline"):
-        t.add_column(name, justify="right")
-    t.add_row(str(result.iterations), f"{result.last_loss:.4g}", _percent(result.heldout_rect_accuracy),
-              _percent(result.baseline_rect_accuracy))
-    console.print(t)
+    print_training_summary(console, out, result)
 
 
 @app.command()
@@ -396,7 +367,9 @@ def evaluate(
     if as_json:
         typer.echo(json.dumps(figures))
     else:
-        print_evaluation(f"top-1 accuracy: {what}", figures)
+        from jacquard.progress import print_evaluation
+
+        print_evaluation(console, err_console, f"top-1 accuracy: {what}", figures)
 
 
 @app.command()
@@ -443,7 +416,7 @@ def crossval(
     _check_choice(metric, ("rect", "sgt", "both"), "--metric")
     from jacquard.learn.crossval import crossval as run_crossval
     from jacquard.learn.train import TrainConfig
-    from jacquard.progress import training_progress
+    from jacquard.progress import print_crossval, training_progress
 
     config = TrainConfig(data=str(data.resolve()), fmt=fmt, model=model, input_kind=input_kind,
                          input_size=input_size, depth=depth, split=split, folds=folds, iterations=iterations,
@@ -457,21 +430,7 @@ def crossval(
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
         return
-    t = Table(title=f"{folds}-fold cross-validation ({split}-wise) of {model} on {data}")
-    t.add_column("fold")
-    for name in ("rect", "baseline rect", "SGT", "baseline SGT", "images"):
-        t.add_column(name, justify="right")
-    for f in result.folds:
-        t.add_row(str(f["fold"]), _percent(f["rect_accuracy"]), _percent(f["baseline_rect_accuracy"]),
-                  _percent(f["sgt_accuracy"]), _percent(f["baseline_sgt_accuracy"]), str(f["images"]))
-
-    def mean_std(key: str) -> str:
-        s = result.summary[key]
-        return "n/a" if s["mean"] is None else f"{s['mean']:.2%} ± {s['std']:.2%}"
-
-    t.add_row("mean ± std", *(mean_std(k) for k in ("rect_accuracy", "baseline_rect_accuracy", "sgt_accuracy",
-                                                    "baseline_sgt_accuracy")), "")
-    console.print(t)
+    print_crossval(console, f"{folds}-fold cross-validation ({split}-wise) of {model} on {data}", result)
 
 
 def main() -> None:

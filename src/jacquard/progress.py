@@ -132,3 +132,55 @@ def training_progress(console: Console) -> Progress:
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(), TextColumn("eta"),
                     TimeRemainingColumn(), console=console)
+
+
+def percent(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2%}"
+
+
+def print_training_summary(console: Console, out: Path, result) -> None:
+    """One row: iterations, last loss, held-out rectangle accuracy beside the mask baseline."""
+    t = Table(title=f"trained {out}")
+    for name in ("iterations", "last loss", "held-out rect accuracy", "mask baseline"):
+        t.add_column(name, justify="right")
+    t.add_row(str(result.iterations), f"{result.last_loss:.4g}", percent(result.heldout_rect_accuracy),
+              percent(result.baseline_rect_accuracy))
+    console.print(t)
+
+
+def print_evaluation(console: Console, err_console: Console, title: str, figures: dict) -> None:
+    """Accuracy of the predictions beside the mask baseline's, by each metric computed."""
+    t = Table(title=title)
+    for name in ("metric", "predictions", "mask baseline", "images"):
+        t.add_column(name, justify="left" if name == "metric" else "right")
+    t.add_row("rectangle (IoU > 25%, angle < 30°)", percent(figures["rect_accuracy"]),
+              percent(figures["baseline_rect_accuracy"]), str(figures["images"]))
+    if figures["sgt_accuracy"] is not None or figures["sgt_trials"] is not None:
+        t.add_row("SGT (simulated grasp trials)", percent(figures["sgt_accuracy"]),
+                  percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]))
+    console.print(t)
+    if figures["sgt_unjudged"]:
+        err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
+                          "by SGT; they are left out of its accuracy", highlight=False, soft_wrap=True)
+    if figures["unknown_scenes"]:
+        names = figures["unknown_scenes"]
+        err_console.print(f"[bold yellow]warning:[/] {len(names)} predicted scenes are not in the dataset "
+                          f"(left out): {', '.join(names[:5])}", highlight=False, soft_wrap=True)
+
+
+def print_crossval(console: Console, title: str, result) -> None:
+    """A row per fold and the mean ± std of every accuracy, as the paper's Table II."""
+    t = Table(title=title)
+    t.add_column("fold")
+    for name in ("rect", "baseline rect", "SGT", "baseline SGT", "images"):
+        t.add_column(name, justify="right")
+    keys = ("rect_accuracy", "baseline_rect_accuracy", "sgt_accuracy", "baseline_sgt_accuracy")
+    for f in result.folds:
+        t.add_row(str(f["fold"]), *(percent(f[k]) for k in keys), str(f["images"]))
+
+    def mean_std(key: str) -> str:
+        s = result.summary[key]
+        return "n/a" if s["mean"] is None else f"{s['mean']:.2%} ± {s['std']:.2%}"
+
+    t.add_row("mean ± std", *(mean_std(k) for k in keys), "")
+    console.print(t)

@@ -13,12 +13,10 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from jacquard.grasp import Grasp
+from jacquard.learn.data import CHANNELS
 
 if TYPE_CHECKING:
     from jacquard.learn.data import Batch
-
-# Channels of each input kind, RGB then depth (as jacquard.learn.data.INPUT_KINDS orders them).
-INPUT_CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4}
 
 
 class GraspModel(torch.nn.Module):
@@ -32,15 +30,15 @@ class GraspModel(torch.nn.Module):
 
     def __init__(self, input_kind: str, input_size: int, options: dict[str, Any]) -> None:
         super().__init__()
-        if input_kind not in INPUT_CHANNELS:
-            raise ValueError(f"unknown input kind {input_kind!r}: one of {', '.join(INPUT_CHANNELS)}")
+        if input_kind not in CHANNELS:
+            raise ValueError(f"unknown input kind {input_kind!r}: one of {', '.join(CHANNELS)}")
         self.input_kind = input_kind
         self.input_size = int(input_size)
         self.options = dict(options)
 
     @property
     def in_channels(self) -> int:
-        return INPUT_CHANNELS[self.input_kind]
+        return CHANNELS[self.input_kind]
 
     @property
     def device(self) -> torch.device:

@@ -17,7 +17,8 @@ import torch
 
 from jacquard.errors import DataError
 from jacquard.learn.alexnet import AlexNetGrasp, load_pretrained_alexnet
-from jacquard.learn.grasp_model import INPUT_CHANNELS, GraspModel
+from jacquard.learn.data import CHANNELS
+from jacquard.learn.grasp_model import GraspModel
 from jacquard.learn.grconv import GRConvNet
 
 __all__ = ["DEFAULT_INPUT_SIZE", "MODELS", "GraspModel", "build_model", "load_checkpoint_state",
@@ -37,8 +38,8 @@ def build_model(name: str = "grconv", input_kind: str = "rgbd", input_size: int 
     """
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}: one of {', '.join(MODELS)}")
-    if input_kind not in INPUT_CHANNELS:
-        raise ValueError(f"unknown input kind {input_kind!r}: one of {', '.join(INPUT_CHANNELS)}")
+    if input_kind not in CHANNELS:
+        raise ValueError(f"unknown input kind {input_kind!r}: one of {', '.join(CHANNELS)}")
     size = DEFAULT_INPUT_SIZE[name] if input_size is None else int(input_size)
     try:
         return MODELS[name](input_kind=input_kind, input_size=size, **options)
