@@ -256,6 +256,27 @@ def test_render_failure_names_the_scene(scenes) -> None:
         shared_renderer().render(bad, obj)
 
 
+def test_a_bug_while_rendering_is_not_a_render_failure(scenes, monkeypatch) -> None:
+    """Our own programming errors propagate as themselves (the run stops on a bug) instead of being
+    reported as a scene that cannot be rendered; Blender's own failures are RenderErrors."""
+    record, obj = scenes[0]
+    renderer = shared_renderer()
+
+    def broken(*args, **kwargs):
+        raise TypeError("a bug in our code")
+
+    monkeypatch.setattr(renderer, "_set_camera", broken)
+    with pytest.raises(TypeError, match="a bug in our code"):
+        renderer.render(record, obj)
+
+    def blender_failure(*args, **kwargs):
+        raise RuntimeError("Error: Cycles failed")
+
+    monkeypatch.setattr(renderer, "_set_camera", blender_failure)
+    with pytest.raises(RenderError, match=record.name):
+        renderer.render(record, obj)
+
+
 def test_blender_keeps_its_files_in_the_project_cache() -> None:
     shared_renderer()
     assert os.environ["BLENDER_USER_RESOURCES"] == str(blender_user_dir())

@@ -64,6 +64,18 @@ GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI")  # tried in this orde
 _CV_TO_BLENDER = np.diag([1.0, -1.0, -1.0])  # OpenCV camera axes → Blender's (−Z forward, +Y up)
 
 
+class UnrenderableScene(ValueError):
+    """What a scene asks for that Blender cannot render (raised inside rendering, reported as
+    :class:`RenderError` naming the scene)."""
+
+
+# Failures of rendering itself: Blender's (RuntimeError from bpy, Cycles, OpenImageIO), the file
+# system's, and scenes Blender cannot render. Anything else raised while rendering is a bug in our
+# code and propagates as itself, so the run stops on it (``pipeline.failures``) instead of failing
+# every scene with a RenderError.
+RENDER_FAILURES = (RuntimeError, OSError, UnrenderableScene)
+
+
 class RenderError(JacquardError):
     """A scene could not be rendered; the message names the scene."""
 
@@ -108,7 +120,7 @@ def blender_camera(camera: Camera) -> BlenderCamera:
     """
     k = camera.intrinsics
     if abs(k.fx - k.fy) > 1e-6 * k.fx:
-        raise ValueError(f"Blender cameras have square pixels; this camera has fx={k.fx}, fy={k.fy}")
+        raise UnrenderableScene(f"Blender cameras have square pixels; this camera has fx={k.fx}, fy={k.fy}")
     horizontal = k.width >= k.height
     size = k.width if horizontal else k.height
     matrix = np.eye(4)
@@ -307,9 +319,7 @@ class BlenderRenderer:
             t0 = time.perf_counter()
             layers = self._render_layers()
             seconds["rgb"] = time.perf_counter() - t0
-        except RenderError:
-            raise
-        except Exception as exc:
+        except RENDER_FAILURES as exc:
             raise RenderError(record.name, f"{type(exc).__name__}: {exc}") from exc
         rgb = np.stack([layers[f"Combined.{c}"] for c in "RGB"], axis=-1)
         return RenderResult(
@@ -347,9 +357,7 @@ class BlenderRenderer:
                 layers = self._render_layers()
                 gray = (layers["Combined.R"] + layers["Combined.G"] + layers["Combined.B"]) / 3.0
                 images.append(np.clip(gray, 0.0, 1.0).astype(np.float32))
-        except RenderError:
-            raise
-        except Exception as exc:
+        except RENDER_FAILURES as exc:
             raise RenderError(record.name, f"IR: {type(exc).__name__}: {exc}") from exc
         return images[0], images[1]
 
@@ -567,7 +575,7 @@ class BlenderRenderer:
     def _set_pattern(self, pattern: np.ndarray) -> None:
         pattern = np.ascontiguousarray(pattern, dtype=np.float32)
         if pattern.ndim != 2:
-            raise ValueError(f"the projector pattern must be a 2-D grey image, not {pattern.shape}")
+            raise UnrenderableScene(f"the projector pattern must be a 2-D grey image, not {pattern.shape}")
         key = hashlib.blake2b(pattern.tobytes(), digest_size=16).hexdigest() + str(pattern.shape)
         if key == self._pattern_key:
             return
