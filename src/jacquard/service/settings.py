@@ -18,6 +18,7 @@ class Limits(BaseModel):
     rate_per_second: float = Field(50.0, gt=0)  # per client (token, or address when open)
     rate_burst: int = Field(200, ge=1)
     page_size: int = Field(500, ge=1)  # per-grasp outcomes per page, at most
+    max_queued_trials: int = Field(64, ge=1)  # /trials requests waiting for a worker; more: 503
 
 
 class ServiceSettings(BaseModel):
