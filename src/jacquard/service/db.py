@@ -263,8 +263,9 @@ class Store:
 
     def outcome_counts(self, sid: str) -> tuple[int, int]:
         """(outcome rows, distinct predictions with an outcome): equal by construction."""
-        return self._conn().execute("SELECT count(*), count(DISTINCT idx) FROM outcomes WHERE submission = ?",
-                                    (sid,)).fetchone()
+        row = self._conn().execute("SELECT count(*), count(DISTINCT idx) FROM outcomes WHERE submission = ?",
+                                   (sid,)).fetchone()
+        return int(row[0]), int(row[1])
 
     def close(self) -> None:
         conn = getattr(self._local, "conn", None)
