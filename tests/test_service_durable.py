@@ -67,3 +67,30 @@ def test_sigkill_mid_job_then_restart_completes_with_exactly_one_outcome_each(tm
     assert total == len(preds)
     assert [(o["success"], o["reason"], o["lift"]) for o in page] == [
         (o.success, o.reason, o.lift) for o in report.outcomes]
+
+
+@pytest.mark.slow
+def test_a_killed_worker_is_replaced_and_its_unit_run_again(tmp_path):
+    root = make_dataset(tmp_path / "data")
+    labels = [(s.name, g) for s in JacquardDataset(root) for g in s.grasps]
+    preds = [Prediction(name, g, i) for i, (name, g) in enumerate(labels)]
+    db = tmp_path / "jobs.sqlite"
+    server = ServerProcess(root, db, workers=1).wait_ready()
+    try:
+        r = httpx.post(f"{server.url}/api/v1/submissions", files={"file": ("p.csv", csv_text(preds))})
+        sid = r.json()["id"]
+        deadline = time.monotonic() + 120
+        while httpx.get(f"{server.url}/api/v1/submissions/{sid}").json()["done"] < 16:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        workers = [p for p in server.children() if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]
+        assert len(workers) == 1  # the trial worker (not the resource tracker)
+        os.kill(workers[0], 9)
+        summary = wait_until_done(lambda url: httpx.get(server.url + url), sid, timeout=300)
+        assert summary["status"] == "done" and summary["successes"] == len(preds)
+        r = httpx.post(f"{server.url}/api/v1/trials", json={"scene": preds[0].scene,
+                                                           "grasps": [list(preds[0].grasp.as_tuple())]})
+        assert r.status_code == 200 and r.json()["outcomes"][0]["success"]
+    finally:
+        server.stop()
+    assert Store(db).outcome_counts(sid) == (len(preds), len(preds))

@@ -174,3 +174,26 @@ def test_open_server_only_on_loopback_and_tokens_checked_at_start(root, tmp_path
         with pytest.raises(JacquardError, match=message):
             create_app(ServiceSettings(dataset=root, host="0.0.0.0", db=tmp_path / "j.sqlite",
                                        token_file=tmp_path / name))
+
+
+def test_a_full_trial_queue_is_a_503_with_a_reason_never_a_500(root, scene, tmp_path):
+    import threading
+
+    limits = Limits(max_queued_trials=1)
+    with TestClient(create_app(ServiceSettings(dataset=root, db=tmp_path / "j.sqlite", limits=limits))) as c:
+        codes, details = [], []
+
+        def ask() -> None:
+            r = c.post("/api/v1/trials", json={"scene": scene, "grasps": [GOOD] * 20})
+            codes.append(r.status_code)
+            details.append(r.json().get("detail", ""))
+
+        threads = [threading.Thread(target=ask) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sorted(set(codes)) == [200, 503], codes  # the first is run, the others refused at once
+        assert all("busy" in d for code, d in zip(codes, details, strict=True) if code == 503)
+        r = c.post("/api/v1/trials", json={"scene": scene, "grasps": [GOOD]})
+        assert r.status_code == 200  # and the queue drains
