@@ -26,6 +26,13 @@ _DEPTH_ANCHORS = np.array(
 )
 _INVALID_COLOUR = (0, 0, 0)
 
+# Grasps drawn by outcome: `jacquard evaluate --show` pictures and the service's scene images.
+SUCCESS_COLOUR = (40, 220, 40)  # a correct rectangle, a successful trial
+FAILURE_COLOUR = (230, 30, 30)
+UNKNOWN_COLOUR = (250, 200, 0)  # not judged, or no outcome yet
+OUTCOME_COLOURS = {"ok": SUCCESS_COLOUR, "fail": FAILURE_COLOUR}
+OUTLINE_COLOUR = (0, 0, 0)
+
 
 def colorize(values: np.ndarray, valid: np.ndarray | None = None, lo: float | None = None,
              hi: float | None = None) -> np.ndarray:
@@ -53,24 +60,44 @@ def grasp_colour(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]
     return bright, dark  # type: ignore[return-value]
 
 
+def outcome_colour(word: str) -> tuple[int, int, int]:
+    """The colour of a grasp by its outcome word: ``ok`` green, ``fail`` red, anything else yellow."""
+    return OUTCOME_COLOURS.get(word, UNKNOWN_COLOUR)
+
+
 def draw_grasps(image: np.ndarray, grasps: Sequence[Grasp], width: int | None = None,
-                colours: Sequence[tuple[int, int, int]] | None = None) -> np.ndarray:
+                colours: Sequence[tuple[int, int, int]] | None = None,
+                outline: tuple[int, int, int] | None = None) -> np.ndarray:
     """Draw rectangles on a copy of ``image``: thin bright opening sides, thick dark jaw sides.
 
     ``colours``: one RGB colour per grasp for both sides (for example green / red for correct /
-    wrong); default: a distinct colour per grasp, darker on the jaw sides.
+    wrong); default: a distinct colour per grasp, darker on the jaw sides. ``outline``: a colour
+    drawn one pixel wider under every side first, so that the rectangles stand out on any picture.
     """
     im = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).convert("RGB")
     draw = ImageDraw.Draw(im)
     lw = width or max(1, round(im.width / 400))
+    sides = []
     for i, g in enumerate(grasps):
         bright, dark = grasp_colour(i) if colours is None else (colours[i], colours[i])
         c = [tuple(p) for p in g.corners().tolist()]
-        draw.line([c[1], c[2]], fill=bright, width=lw)
-        draw.line([c[3], c[0]], fill=bright, width=lw)
-        draw.line([c[0], c[1]], fill=dark, width=2 * lw)
-        draw.line([c[2], c[3]], fill=dark, width=2 * lw)
+        sides += [([c[1], c[2]], bright, lw), ([c[3], c[0]], bright, lw),
+                  ([c[0], c[1]], dark, 2 * lw), ([c[2], c[3]], dark, 2 * lw)]
+    if outline is not None:
+        for points, _, w in sides:
+            draw.line(points, fill=outline, width=w + 2)
+    for points, colour, w in sides:
+        draw.line(points, fill=colour, width=w)
     return np.asarray(im)
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """An RGB or grey uint8 image as PNG bytes (level 3: fast, a few percent larger)."""
+    import io
+
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buffer, format="PNG", compress_level=3)
+    return buffer.getvalue()
 
 
 def label(panel: Image.Image, text: str) -> Image.Image:

@@ -31,8 +31,6 @@ from jacquard.predictions import Prediction, PredictionFile
 
 METRICS = ("rect", "sgt", "both")
 FORMATS = ("jacquard", "cornell")
-CORRECT_COLOUR = (40, 220, 40)
-WRONG_COLOUR = (230, 30, 30)
 TRUTH_COLOUR = (60, 140, 255)
 
 
@@ -255,7 +253,7 @@ def write_pictures(data: EvalData, results: Sequence[ImageResult], out: str | Pa
 
     from jacquard.formats.jacquard import group_grasps
     from jacquard.io import atomic_path
-    from jacquard.visualize import draw_grasps, label, panel
+    from jacquard.visualize import FAILURE_COLOUR, SUCCESS_COLOUR, draw_grasps, label, panel
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -266,7 +264,8 @@ def write_pictures(data: EvalData, results: Sequence[ImageResult], out: str | Pa
         if picture is None:
             picture = np.full((*truth.size, 3), 90, np.uint8)
         size = int(min(max(truth.size[1], 256), 512))
-        drawn = draw_grasps(picture, [r.prediction], colours=[CORRECT_COLOUR if r.correct else WRONG_COLOUR])
+        verdict_colour = SUCCESS_COLOUR if r.correct else FAILURE_COLOUR
+        drawn = draw_grasps(picture, [r.prediction], colours=[verdict_colour])
         verdict = "correct" if r.correct else "wrong"
         left = panel(drawn, size, f"{r.name}  prediction: {verdict}")
         if r.baseline is not None:
