@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -256,44 +257,81 @@ def flat_routes(routes) -> list:
     return out
 
 
-def walk_app(client: TestClient, app: FastAPI, names: list[str]) -> dict[str, bytes]:
-    """GET (or POST) every route of the app for every scene; every static file. URL → body."""
+def not_labels(dataset: Path) -> list[tuple[str, list[float]]]:
+    """A few grasps per scene that no scene's labels hold."""
+    return [(s.name, [20.25 + k, 21.5, 10.0 * k, 12.0, 4.0])
+            for s in JacquardDataset(dataset) for k in range(3)]
+
+
+def submit_and_finish(client: TestClient, dataset: Path) -> str:
+    """A CSV submission of :func:`not_labels`, run to the end; its id."""
+    rows = ["scene,x,y,theta,opening,jaw"] + [",".join([n, *map(str, g)]) for n, g in not_labels(dataset)]
+    r = client.post("/api/v1/submissions", files={"file": ("p.csv", "\n".join(rows) + "\n", "text/csv")})
+    assert r.status_code == 202, r.text
+    sid = r.json()["id"]
+    deadline = time.monotonic() + 120
+    while client.get(f"/api/v1/submissions/{sid}").json()["status"] != "done":
+        assert time.monotonic() < deadline, "the submission did not finish"
+        time.sleep(0.2)
+    return sid
+
+
+def walk_app(client: TestClient, app: FastAPI, dataset: Path, sid: str) -> dict[str, bytes]:
+    """Every route of the app with every scene (and the submission ``sid``), with the queries and
+    bodies each takes; every static file. Request → body."""
     from starlette.routing import Mount
 
+    names = [s.name for s in JacquardDataset(dataset)]
     bodies: dict[str, bytes] = {}
     drawn = "20,20,10,12,4;30,30,-20,14,6"  # not a label
-    extra_queries = {"/api/v1/scenes/{name}/depth": [{"kind": "perfect"}, {"kind": "stereo"}],
-                     "/api/v1/scenes/{name}/image": [{}, {"grasps": drawn, "colours": "ok,fail"}]}
+    queries = {"/api/v1/scenes/{name}/depth": [{"kind": "perfect"}, {"kind": "stereo"}],
+               "/api/v1/scenes/{name}/image": [{}, {"grasps": drawn, "colours": "ok,fail"}],
+               "/api/v1/submissions/{sid}/outcomes": [{}, *({"scene": n} for n in names)]}
+    posts = {"/api/v1/trials": [{"json": {"scene": n, "grasps": [g]}} for n, g in not_labels(dataset)[:2]],
+             "/api/v1/submissions": [{"files": {"file": ("p.json", json.dumps(
+                 {n: [g] for n, g in not_labels(dataset)}), "application/json")}}]}
     for route in flat_routes(app.routes):
         if isinstance(route, Mount):
             folder = Path(route.app.directory)  # StaticFiles
-            for path in sorted(folder.rglob("*")):
-                if path.is_file():
-                    url = f"{route.path}/{path.relative_to(folder).as_posix()}"
-                    bodies[url] = client.get(url).content
+            files = sorted(p for p in folder.rglob("*") if p.is_file())
+            assert files
+            for path in files:
+                url = f"{route.path}/{path.relative_to(folder).as_posix()}"
+                bodies[url] = client.get(url).content
             continue
         assert isinstance(route.path, str) and route.methods, route
         params = set(re.findall(r"{(\w+)}", route.path))
-        assert params <= {"name"}, f"the walk does not know how to fill {route.path}"
-        paths = [route.path.replace("{name}", n) for n in names] if params else [route.path]
-        for method in sorted((route.methods or {"GET"}) - {"HEAD"}):
+        assert params <= {"name", "sid"}, f"the walk does not know how to fill {route.path}"
+        paths = [route.path.replace("{name}", n).replace("{sid}", sid)
+                 for n in (names if "name" in params else names[:1])]
+        for method in sorted(route.methods - {"HEAD"}):
+            requests = ([{"params": q} for q in queries.get(route.path, [{}])] if method == "GET"
+                        else posts.get(route.path, [{}]))
             for path in paths:
-                for query in extra_queries.get(route.path, [{}]):
-                    r = client.request(method, path, params=query)
+                for request in requests:
+                    r = client.request(method, path, **request)
                     assert r.status_code < 500, (method, path, r.text)
-                    bodies[f"{method} {path}?{query}"] = r.content
+                    bodies[f"{method} {path} {request}"] = r.content
     return bodies
 
 
-def test_hidden_labels_no_endpoint_sends_a_label_record_or_store_file(dataset):
+def test_hidden_labels_no_endpoint_sends_a_label_record_or_store_file(dataset, tmp_path):
+    from jacquard.service.app import create_app
+    from jacquard.service.settings import ServiceSettings
+
     secrets = Secrets(dataset)
     names = [s.name for s in JacquardDataset(dataset)]
     for hide in (True, False):
-        app = scene_app(dataset, hide_labels=hide)
-        bodies = walk_app(TestClient(app), app, names)
-        assert len(bodies) >= 6 * len(names)
+        app = create_app(ServiceSettings(dataset=dataset, hide_labels=hide, db=tmp_path / f"{hide}.sqlite"))
+        with TestClient(app) as client:
+            sid = submit_and_finish(client, dataset)
+            bodies = walk_app(client, app, dataset, sid)
+        assert any(k.startswith("GET /api/v1/submissions/") for k in bodies)
+        assert any(k.startswith("POST /api/v1/trials") for k in bodies)
+        assert "/static/app.js" in bodies and any(k.startswith("GET / ") for k in bodies)  # the page
+        assert len(bodies) >= 8 * len(names)
         leaks = {url: found for url, body in bodies.items() if (found := secrets.leaks(body))}
         if hide:
             assert leaks == {}
         else:  # the check can fail: open labels are found in the grasps endpoint
-            assert {url.split("?")[0] for url in leaks} == {f"GET /api/v1/scenes/{n}/grasps" for n in names}
+            assert {url.split(" {")[0] for url in leaks} == {f"GET /api/v1/scenes/{n}/grasps" for n in names}

@@ -66,8 +66,8 @@ def parse_draw_query(grasps: str | None, colours: str | None, width: int, height
         if not (0 <= opening <= 2 * size and 0 <= jaw <= 2 * size):
             raise _bad_query(f"grasp {i} has an opening or jaw outside 0–{2 * size} px")
         parsed.append(Grasp(x, y, theta, opening, jaw))
-    words = [] if colours is None else [w.strip() for w in colours.split(",")]
-    if colours is not None and len(words) != len(parsed):
+    words = [w.strip() for w in colours.split(",")] if colours and colours.strip() else []
+    if words and len(words) != len(parsed):
         raise _bad_query(f"{len(words)} colours given for {len(parsed)} grasps; give one per grasp")
     for w in words:
         if not _OUTCOME_WORD.fullmatch(w):

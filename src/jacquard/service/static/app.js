@@ -332,10 +332,10 @@ async function drawScene(card, s, scene, size, mine) {
   const factor = s.resolution ? size.width / s.resolution : 1;
   const shown = page.outcomes.map((o) => [scaled(o.grasp, factor), outcomeWord(o)])
     .filter(([g]) => drawable(g, size));
-  const params = new URLSearchParams({
+  const params = new URLSearchParams(shown.length ? {
     grasps: shown.map(([g]) => g.map((v) => +v.toFixed(3)).join(",")).join(";"),
     colours: shown.map(([, word]) => word).join(","),
-  });
+  } : {});
   try {
     const blob = await (await api(`scenes/${encodeURIComponent(scene.scene)}/image?${params}`)).blob();
     if (mine !== viewToken) return;
