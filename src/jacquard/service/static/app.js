@@ -280,10 +280,10 @@ function sceneCard(scene) {
       el("div", { class: "scene-name mono", text: scene.scene }),
       el("div", { class: "scene-stats" }),
       el("details", { class: "scene-grasps" }, el("summary", { text: "grasps" }),
-        el("table", { class: "table compact" },
-          el("thead", {}, el("tr", {}, ...["#", "x", "y", "θ", "opening", "jaw", "outcome", "lift"]
+        el("div", { class: "table-scroll" }, el("table", { class: "table compact" },
+          el("thead", {}, el("tr", {}, ...["#", "x", "y", "θ", "open", "jaw", "outcome"]
             .map((h) => el("th", { text: h })))),
-          el("tbody")))));
+          el("tbody"))))));
   return card;
 }
 
@@ -367,8 +367,8 @@ function fillGraspTable(card, page) {
     return el("tr", {},
       el("td", { text: String(o.index) }),
       ...o.grasp.map((v) => el("td", { class: "num", text: (+v).toFixed(1) })),
-      el("td", {}, el("span", { class: `dot ${word}` }), el("span", { text: ` ${o.reason}` })),
-      el("td", { class: "num", text: o.lift === null || o.lift === undefined ? "—" : (+o.lift).toFixed(3) }));
+      el("td", { title: o.lift === null || o.lift === undefined ? "" : `lift ${(+o.lift).toFixed(3)} m` },
+        el("span", { class: `dot ${word}` }), el("span", { text: ` ${o.reason}` })));
   });
   card.querySelector("tbody").replaceChildren(...rows);
 }
