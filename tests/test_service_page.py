@@ -141,9 +141,10 @@ def upload_and_wait(driver, url: str, predictions: Path, resolution: int | None 
     wait_for(driver, lambda d: "#/submissions/" in d.current_url, 30, "the submission page")
     wait_for(driver, lambda d: d.find_element(By.ID, "sub-status").text.lower() == "done", timeout,
              "the submission to finish")
+    finished = ".scene-card img[data-drawn], .scene-card .no-image"  # drawn, or why not
     wait_for(driver, lambda d: d.find_elements(By.CSS_SELECTOR, ".scene-card") and len(
-        d.find_elements(By.CSS_SELECTOR, ".scene-card img[data-drawn]")) == len(
-        d.find_elements(By.CSS_SELECTOR, ".scene-card")), 30, "every scene's picture")
+        d.find_elements(By.CSS_SELECTOR, finished)) == len(d.find_elements(By.CSS_SELECTOR, ".scene-card")),
+        30, "every scene's picture")
     return driver.current_url.rsplit("/", 1)[-1]
 
 

@@ -76,7 +76,16 @@ def parse_draw_query(grasps: str | None, colours: str | None, width: int, height
 
 
 def image_size(scene: PublishedScene) -> tuple[int, int]:
-    """(width, height) from the first image file's header (no pixels decoded)."""
+    """(width, height) from the first image file's header (no pixels decoded); DataError if none."""
+    try:
+        return _header_size(scene)
+    except DataError:
+        raise
+    except Exception as e:  # Pillow and tifffile raise many types for damaged files
+        raise DataError(scene.scene.prefix, f"cannot read an image header ({type(e).__name__})") from None
+
+
+def _header_size(scene: PublishedScene) -> tuple[int, int]:
     s = scene.scene
     if s.has("rgb") or s.has("mask"):
         from PIL import Image
@@ -113,7 +122,7 @@ def scene_router(data: ServiceDataset, limits: Limits | None = None) -> APIRoute
         if scene.name not in sizes:
             try:
                 sizes[scene.name] = image_size(scene)
-            except (DataError, OSError) as e:
+            except DataError as e:
                 raise HTTPException(500, f"scene {scene.name}'s image files cannot be read") from e
         return sizes[scene.name]
 

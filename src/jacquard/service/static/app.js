@@ -5,6 +5,7 @@
 const API = "api/v1";
 const TOKEN_KEY = "jacquard.token";
 const MAX_DRAWN = 100; // grasps drawn per scene picture (the server's default per-request limit)
+const SCENES_PER_STEP = 24; // scene pictures shown at first, and added by "Show more scenes"
 const POLL_BUSY_MS = 1000; // while a submission is queued or running
 const POLL_IDLE_MS = 5000;
 
@@ -230,13 +231,18 @@ function renderSubmission(id) {
   $("sub-title").textContent = id;
   const mine = viewToken;
   const drawnAt = {}; // scene -> number of outcomes its picture shows
+  const shown = { count: SCENES_PER_STEP };
+  $("more-scenes").addEventListener("click", () => {
+    shown.count += SCENES_PER_STEP;
+    refresh();
+  });
   const refresh = async () => {
     if (mine !== viewToken) return;
     try {
       const s = await apiJson(`submissions/${encodeURIComponent(id)}`);
       if (mine !== viewToken) return;
       fillSummary(s);
-      await fillScenes(s, drawnAt, mine);
+      await fillScenes(s, drawnAt, shown.count, mine);
       schedule(refresh, busy(s));
     } catch (error) {
       if (error instanceof AuthNeeded || mine !== viewToken) return;
@@ -287,18 +293,22 @@ function sceneCard(scene) {
   return card;
 }
 
-async function fillScenes(s, drawnAt, mine) {
+async function fillScenes(s, drawnAt, count, mine) {
   const grid = $("scenes");
   const sizes = await sceneSizes();
-  for (const scene of s.scenes || []) {
+  const scenes = s.scenes || [];
+  $("more-scenes").hidden = scenes.length <= count;
+  $("scenes-count").textContent = scenes.length > count ? `${count} of ${scenes.length} shown` : "";
+  for (const scene of scenes.slice(0, count)) {
     let card = grid.querySelector(`[data-scene="${CSS.escape(scene.scene)}"]`);
     if (!card) {
       card = sceneCard(scene);
       grid.append(card);
     }
     const rect = scene.rect_correct === null ? "" : scene.rect_correct ? " · rect ✓" : " · rect ✗";
-    card.querySelector(".scene-stats").textContent =
-      `${scene.successes} / ${scene.done} succeeded` + (scene.done < scene.predictions
+    card.querySelector(".scene-stats").textContent = !sizes[scene.scene]
+      ? `${scene.predictions} not judged`
+      : `${scene.successes} / ${scene.done} succeeded` + (scene.done < scene.predictions
         ? ` · ${scene.predictions - scene.done} pending` : "") + rect;
     if (drawnAt[scene.scene] === scene.done) continue;
     drawnAt[scene.scene] = scene.done;
@@ -324,6 +334,7 @@ async function drawScene(card, s, scene, size, mine) {
     new URLSearchParams({ scene: scene.scene, offset: 0, limit: MAX_DRAWN }));
   if (mine !== viewToken) return;
   fillGraspTable(card, page);
+  card.querySelector(".scene-grasps summary").textContent = `grasps (${page.total})`;
   if (!size) {
     holder.classList.remove("loading");
     holder.replaceChildren(el("div", { class: "no-image", text: "not a scene of this dataset" }));
