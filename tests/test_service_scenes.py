@@ -181,6 +181,21 @@ def test_bad_grasp_queries_get_422_with_a_reason(dataset, grasps, colours, reaso
     assert ok.status_code == 200  # the limit itself is allowed, and the server still answers
 
 
+def test_the_served_apps_grasp_limit_applies_to_drawn_images(dataset, tmp_path):
+    """``jacquard serve --max-grasps`` bounds /image as it bounds /trials."""
+    from jacquard.service.app import create_app
+    from jacquard.service.settings import ServiceSettings
+
+    app = create_app(ServiceSettings(dataset=dataset, db=tmp_path / "s.sqlite",
+                                     limits=Limits(max_grasps_per_request=2)))
+    name = scenes_of(dataset)[0].name
+    with TestClient(app) as client:
+        r = client.get(f"/api/v1/scenes/{name}/image", params={"grasps": ";".join(["10,10,0,5,2"] * 3)})
+        assert r.status_code == 422 and "too many grasps: 3" in r.json()["detail"]
+        assert client.get(f"/api/v1/scenes/{name}/image",
+                          params={"grasps": "10,10,0,5,2;10,10,0,5,2"}).status_code == 200
+
+
 def test_grasp_labels_are_sent_only_when_open(client, dataset):
     for scene in scenes_of(dataset):
         r = client.get(f"/api/v1/scenes/{scene.name}/grasps")

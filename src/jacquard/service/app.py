@@ -37,6 +37,8 @@ from jacquard.service.dataset import InvalidSceneName, ServiceDataset
 from jacquard.service.db import Store
 from jacquard.service.intake import grasp_problem, read_upload
 from jacquard.service.jobs import JobRunner, Overloaded, _is_worker_loss, make_executor
+from jacquard.service.page import mount_page
+from jacquard.service.scenes import scene_router
 from jacquard.service.settings import Limits, ServiceSettings
 
 API = "/api/v1"
@@ -338,30 +340,13 @@ def create_app(settings: ServiceSettings) -> FastAPI:
         total, page = store().outcomes(sid, offset, limit, scene)
         return {"total": total, "offset": offset, "limit": limit, "outcomes": page}
 
-    _include_scene_routes(app, data)
+    app.include_router(scene_router(data, settings.limits))
+    mount_page(app)
     return app
 
 
 class UnknownSubmission(LookupError):
     pass
-
-
-def _include_scene_routes(app: FastAPI, data: ServiceDataset) -> None:
-    """The page engineer's scene endpoints and web page, where their modules are there."""
-    try:
-        from jacquard.service.scenes import scene_router
-    except ModuleNotFoundError as e:
-        if e.name != "jacquard.service.scenes":
-            raise
-    else:
-        app.include_router(scene_router(data))
-    try:
-        from jacquard.service.page import mount_page
-    except ModuleNotFoundError as e:
-        if e.name != "jacquard.service.page":
-            raise
-    else:
-        mount_page(app)
 
 
 def _add_error_handlers(app: FastAPI, settings: ServiceSettings) -> None:
