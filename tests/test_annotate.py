@@ -52,7 +52,7 @@ def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tup
         good += [g for (g, _), r in zip(part, out, strict=True) if r.success]
         before = len(kept)
         kept = [good[i] for i in deduplicate(good, config.dedup, camera.width)]
-        stale = stale + 1 if len(kept) - before < config.min_new_positions else 0
+        stale = stale + 1 if kept and len(kept) - before < config.min_new_positions else 0
         if stale >= config.stale_chunks:
             break
     return [g.as_tuple()[:4] for g in kept]
@@ -80,3 +80,22 @@ def test_skipping_covered_candidates_changes_the_cost_not_the_labels(box_scene) 
                  zip(small_batches.grasps, small_batches.jaws_m, strict=True) if j == 0.02]
     expected = _positions_without_skipping(box_scene, _config(batch=4))
     assert np.allclose(np.array(first_jaw), np.array(expected))
+
+
+def test_a_scene_without_positions_is_never_stale(box_scene) -> None:
+    """Pass 1 stops early only once the scene has positions: a scene whose first candidates all fail
+    goes on to its first success (before, it stopped after ``stale_chunks`` chunks and was written
+    off as having no grasp although it had one among its candidates)."""
+    obj, pose, camera, depth, mask, gen = box_scene
+    config = AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=1, batch=1,
+                              min_new_positions=2, stale_chunks=1)
+    candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(10))
+    located = [p for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+    outcomes = run_trials(SceneState(obj, pose), located, physics=gen.physics, gripper=gen.gripper,
+                          trial=gen.trial, jaw=0.02)
+    first = next(i for i, r in enumerate(outcomes) if r.success)
+    assert first > 0  # the scene's first candidate fails: the old rule gave up after it
+    scene = Scene(obj, pose, camera, gen.physics, gen.gripper, gen.trial, given_depth=depth, given_mask=mask)
+    ann = annotate_scene(scene, np.random.default_rng(10), config)
+    assert ann.stats["pass1_tried"] == first + 1  # every candidate up to the first success …
+    assert ann.stats["positions"] == 1  # … which is kept; its chunk is stale (1 < 2 new): stop

@@ -87,7 +87,9 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
                 # Near-duplicates go before pass 2, so they cost no more trials.
                 if r.success and kept_grasps.add(g):
                     kept.append((g, p))
-        stale = stale + 1 if len(kept) - before < config.min_new_positions else 0
+        # A scene is stale only once it has positions: one without any gets every candidate before
+        # it is declared to have none (a hard object's first success may come late).
+        stale = stale + 1 if kept and len(kept) - before < config.min_new_positions else 0
         if config.stale_chunks and stale >= config.stale_chunks:
             break
     reasons: dict[str, int] = {}
