@@ -335,32 +335,3 @@ def test_same_seed_same_model():
     torch.manual_seed(5)
     b = build_model("grconv", "rgb", 64)
     assert all(torch.equal(a.state_dict()[k], b.state_dict()[k]) for k in a.state_dict())
-
-
-def _field_radius(model: GRConvNet, size: int = 224) -> int:
-    """How far (px) from the image centre the quality at the centre still changes with the input."""
-    model.eval()
-    image = torch.rand(1, model.in_channels, size, size, generator=torch.Generator().manual_seed(1))
-    image.requires_grad_(True)
-    model(image)[0, 0, size // 2, size // 2].backward()
-    reached = (image.grad[0].abs().sum(0) > 0).nonzero()
-    return int((reached - size // 2).abs().max())
-
-
-def test_grconv_dilated_blocks_see_the_whole_view_and_old_configs_stay_undilated():
-    """The default residual blocks are dilated 1, 2, 4: the centre pixel's quality depends on pixels
-    across the whole 224-px view (the ends of a long object), undilated only on about half of it. A
-    config saved before the option rebuilds the undilated network it was trained as."""
-    torch.manual_seed(0)
-    dilated = build_model("grconv", "rgbd")
-    assert dilated.options["dilations"] == [1, 2, 4]
-    assert _field_radius(dilated) >= 111
-    old = dilated.config()
-    del old["options"]["dilations"]
-    undilated = model_from_config(old)
-    assert undilated.options["dilations"] == [1, 1, 1]
-    assert _field_radius(undilated) < 70
-    load_checkpoint_state(undilated, dilated.state_dict())  # the same weights, another field
-    assert model_from_config(dilated.config()).options["dilations"] == [1, 2, 4]
-    with pytest.raises(ValueError, match="one dilation"):
-        build_model("grconv", "rgbd", dilations=[1, 2])

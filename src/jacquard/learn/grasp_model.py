@@ -28,11 +28,6 @@ class GraspModel(torch.nn.Module):
 
     name: str = ""
 
-    @staticmethod
-    def upgrade_options(options: dict) -> dict:
-        """The options of a config saved by an older version, as this version reads them."""
-        return options
-
     def __init__(self, input_kind: str, input_size: int, options: dict[str, Any]) -> None:
         super().__init__()
         if input_kind not in CHANNELS:

@@ -6,19 +6,11 @@ quality map.
 
 Network (GR-ConvNet-like, sized for a CPU). Encoder: three stride-2 convolutions (5×5 to 32
 channels, 3×3 to 64, 3×3 to 128), each with batch norm and ReLU, down to 1/8 of the input; three
-residual blocks of two 3×3 convolutions at 128 channels, dilated 1, 2 and 4 (``dilations``);
-decoder: three stride-2 transposed convolutions (4×4; 64, 32, 16 channels) back to the input size, each added to the encoder feature
+residual blocks of two 3×3 convolutions at 128 channels; decoder: three stride-2 transposed
+convolutions (4×4; 64, 32, 16 channels) back to the input size, each added to the encoder feature
 of the same resolution (additive skips, which GR-ConvNet has not: they give the decoder the fine
 positions the 1/8 bottleneck lost); one 3×3 convolution gives the four maps. 1,154,916 parameters
 for RGB-D (1,154,116 RGB, 1,152,516 depth). The input size must be a multiple of 8.
-
-Why dilated. Whether a place is a good grasp depends on the whole object: a long rod or a heavy
-cylinder is lifted only near its centre of mass, and its ends look locally just like its middle.
-Undilated, the bottleneck sees about 113 input px around a pixel (half of a 224-px view) and in
-practice much less; on held-out built-in objects the model then put its best grasp at the ends of
-long objects (75% rectangle accuracy, 48% SGT, below the mask baseline's 85% / 77% after 1,500
-iterations). Dilations 1, 2, 4 widen the theoretical field to the whole view at the same cost and
-the same weights. A config written before this option (no ``dilations``) rebuilds undilated.
 
 Training targets, drawn from the annotated rectangles (:func:`draw_targets`). Each rectangle marks
 its central third along the closing direction (GG-CNN's choice: a gripper centred anywhere there
@@ -48,7 +40,6 @@ averaged (cos 2θ, sin 2θ), wrap-safe. The jaw is half the opening, as GG-CNN w
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -67,11 +58,6 @@ QUALITY, COS, SIN, WIDTH = range(4)
 MAPS = ("quality", "cos2t", "sin2t", "width")
 DOWNSAMPLING = 8
 MIN_HALF_SIZE_PX = 2.0
-DILATION_CYCLE = (1, 2, 4)  # of the residual blocks, repeated (module docstring: why)
-
-
-def default_dilations(blocks: int) -> list[int]:
-    return [DILATION_CYCLE[i % len(DILATION_CYCLE)] for i in range(blocks)]
 
 
 def conv_bn_relu(c_in: int, c_out: int, kernel: int, stride: int) -> nn.Sequential:
@@ -80,13 +66,12 @@ def conv_bn_relu(c_in: int, c_out: int, kernel: int, stride: int) -> nn.Sequenti
 
 
 class ResidualBlock(nn.Module):
-    def __init__(self, channels: int, dilation: int = 1) -> None:
+    def __init__(self, channels: int) -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation, bias=False),
-            nn.BatchNorm2d(channels), nn.ReLU(inplace=True),
-            nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation, bias=False),
-            nn.BatchNorm2d(channels))
+            nn.Conv2d(channels, channels, 3, padding=1, bias=False), nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(channels, channels, 3, padding=1, bias=False), nn.BatchNorm2d(channels))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return F.relu(x + self.body(x))
@@ -103,32 +88,21 @@ class GRConvNet(GraspModel):
     name = "grconv"
 
     def __init__(self, input_kind: str = "rgbd", input_size: int = 224, blocks: int = 3,
-                 max_opening: float = 0.5, blur_sigma: float = 2.0,
-                 dilations: Sequence[int] | None = None) -> None:
-        dilations = default_dilations(blocks) if dilations is None else [int(d) for d in dilations]
-        if len(dilations) != blocks or min(dilations) < 1:
-            raise ValueError(f"grconv needs one dilation ≥ 1 per residual block ({blocks}), got {dilations}")
+                 max_opening: float = 0.5, blur_sigma: float = 2.0) -> None:
         super().__init__(input_kind, input_size,
                          {"blocks": int(blocks), "max_opening": float(max_opening),
-                          "blur_sigma": float(blur_sigma), "dilations": dilations})
+                          "blur_sigma": float(blur_sigma)})
         if input_size % DOWNSAMPLING or input_size <= 0:
             raise ValueError(f"grconv needs an input size that is a multiple of {DOWNSAMPLING}, "
                              f"got {input_size}")
         self.down1 = conv_bn_relu(self.in_channels, 32, 5, 2)
         self.down2 = conv_bn_relu(32, 64, 3, 2)
         self.down3 = conv_bn_relu(64, 128, 3, 2)
-        self.residual = nn.Sequential(*(ResidualBlock(128, d) for d in dilations))
+        self.residual = nn.Sequential(*(ResidualBlock(128) for _ in range(blocks)))
         self.up3 = up(128, 64)
         self.up2 = up(64, 32)
         self.up1 = up(32, 16)
         self.maps = nn.Conv2d(16, len(MAPS), 3, padding=1)
-
-    @staticmethod
-    def upgrade_options(options: dict) -> dict:
-        """Options saved before ``dilations`` existed describe the undilated network."""
-        if "dilations" in options:
-            return options
-        return {**options, "dilations": [1] * int(options.get("blocks", 3))}
 
     @property
     def max_opening_px(self) -> float:

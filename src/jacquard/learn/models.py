@@ -53,8 +53,6 @@ def model_from_config(config: Mapping[str, Any], source: str | Path = "config") 
     if not isinstance(config, Mapping) or not {"name", "input_kind", "input_size"} <= config.keys():
         raise DataError(source, "not a model config (needs name, input_kind, input_size)")
     options = config.get("options") or {}
-    if config["name"] in MODELS:
-        options = MODELS[config["name"]].upgrade_options(dict(options))
     try:
         return build_model(config["name"], config["input_kind"], config["input_size"], **options)
     except (ValueError, TypeError) as exc:
