@@ -142,18 +142,25 @@ def detect_format(path: Path, text: str) -> str:
     return "jacquard"
 
 
-def read_prediction_file(path: str | Path, fmt: str | None = None) -> PredictionFile:
-    """Predictions from a file in any of the module's formats (``fmt`` forces one), with their scale."""
+PARSERS = {"jacquard": parse_jacquard_output, "csv": parse_csv, "json": parse_json}
+
+
+def parse_prediction_text(text: str, path: str | Path, fmt: str | None = None) -> PredictionFile:
+    """Predictions from the text of a file named ``path`` (read from disk or uploaded), with their
+    scale; ``fmt`` forces a format. DataError naming ``path`` when there is none."""
     path = Path(path)
-    text = read_text(path)
     fmt = fmt or detect_format(path, text)
-    parsers = {"jacquard": parse_jacquard_output, "csv": parse_csv, "json": parse_json}
-    if fmt not in parsers:
-        raise ValueError(f"unknown prediction format {fmt!r}; choose from {sorted(parsers)}")
-    preds = parsers[fmt](text, path)
+    if fmt not in PARSERS:
+        raise ValueError(f"unknown prediction format {fmt!r}; choose from {sorted(PARSERS)}")
+    preds = PARSERS[fmt](text, path)
     if not preds:
         raise DataError(path, "no predictions in the file")
     return PredictionFile(path, preds, PEER_RESOLUTION if fmt == "jacquard" else None)
+
+
+def read_prediction_file(path: str | Path, fmt: str | None = None) -> PredictionFile:
+    """Predictions from a file in any of the module's formats (``fmt`` forces one), with their scale."""
+    return parse_prediction_text(read_text(Path(path)), path, fmt)
 
 
 def read_predictions(path: str | Path, fmt: str | None = None) -> list[Prediction]:

@@ -18,19 +18,12 @@ from pathlib import Path
 from jacquard.errors import DataError, JacquardError
 from jacquard.learn.evaluate import top1
 from jacquard.metrics import TruthSet, is_correct
-from jacquard.predictions import (
-    PEER_RESOLUTION,
-    Prediction,
-    detect_format,
-    parse_csv,
-    parse_jacquard_output,
-    parse_json,
-)
+from jacquard.predictions import PARSERS, Prediction, PredictionFile, detect_format, parse_prediction_text
 from jacquard.service.dataset import ServiceDataset
 from jacquard.service.trials import scene_record
 from jacquard.sgt import check_resolution
 
-FORMATS = ("jacquard", "csv", "json")
+FORMATS = tuple(PARSERS)
 COORDINATE_LIMIT = 100_000.0  # px: anything beyond is no image's pixel
 ANGLE_LIMIT = 360.0  # degrees
 
@@ -73,7 +66,8 @@ def display_name(filename: str | None) -> str:
     return (name or "upload")[:200]
 
 
-def parse_upload(content: bytes, filename: str, fmt: str | None, max_predictions: int) -> tuple[str, list]:
+def parse_upload(content: bytes, filename: str, fmt: str | None,
+                 max_predictions: int) -> tuple[str, PredictionFile]:
     """(format, predictions) of an uploaded file; DataError naming ``filename`` when it is not one."""
     if not content.strip():
         raise DataError(filename, "the uploaded file is empty")
@@ -84,13 +78,11 @@ def parse_upload(content: bytes, filename: str, fmt: str | None, max_predictions
     fmt = fmt or detect_format(Path(filename), text)
     if fmt not in FORMATS:
         raise DataError(filename, f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
-    parse = {"jacquard": parse_jacquard_output, "csv": parse_csv, "json": parse_json}[fmt]
     try:
-        predictions = parse(text, Path(filename))
+        found = parse_prediction_text(text, filename, fmt)
     except (csv.Error, RecursionError, ValueError) as e:
         raise DataError(filename, f"not a {fmt} prediction file ({type(e).__name__})") from None
-    if not predictions:
-        raise DataError(filename, "no predictions in the file")
+    predictions = found.predictions
     if len(predictions) > max_predictions:
         raise DataError(filename, f"{len(predictions)} predictions, more than this server takes in one "
                                   f"submission ({max_predictions})")
@@ -98,7 +90,7 @@ def parse_upload(content: bytes, filename: str, fmt: str | None, max_predictions
         problem = grasp_problem(p.grasp.as_tuple())
         if problem:
             raise DataError(filename, f"prediction {p.index} ({p.scene}): {problem}")
-    return fmt, predictions
+    return fmt, found
 
 
 def image_width(data: ServiceDataset, name: str) -> int:
@@ -114,14 +106,15 @@ def read_upload(data: ServiceDataset, content: bytes, filename: str | None, fmt:
                 resolution: int | None, max_predictions: int) -> Upload:
     """An uploaded prediction file, checked, with its rectangle accuracy (DataError when refused)."""
     name = display_name(filename)
-    fmt, predictions = parse_upload(content, name, fmt, max_predictions)
+    fmt, found = parse_upload(content, name, fmt, max_predictions)
+    predictions = found.predictions
     known = [p for p in top1(predictions) if p.scene in data.scenes]
     if not known:
         scenes = sorted({p.scene for p in predictions})
         raise DataError(name, f"none of the {len(scenes)} predicted scenes is in this dataset "
                               f"(first: {scenes[0]})")
     widths = {p.scene: image_width(data, p.scene) for p in known}
-    assumed = PEER_RESOLUTION if fmt == "jacquard" else None
+    assumed = found.resolution
     try:
         check_resolution(widths, resolution, assumed, name)
     except DataError as e:
