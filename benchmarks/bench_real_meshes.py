@@ -47,7 +47,10 @@ from jacquard.yields import REAL_JACQUARD, comparison_rows, yield_figures
 from real_meshes import fetch_real_meshes
 
 DEFAULT_SET = Path.home() / ".cache" / "jacquard" / "real-meshes"
-REAL_OPENINGS = {"ratio_q25": 1.29, "ratio_median": 1.46, "ratio_q75": 1.51, "share_above_10cm": 0.29}
+# opening_figures on the 48 real samples (docs/openings.md), used when they are absent; the issue's
+# 1.29 / 1.46 / 1.51 came from another width measure than the one applied here to both datasets
+REAL_OPENINGS = {"ratio_q25": 1.404, "ratio_median": 1.503, "ratio_q75": 1.565, "share_above_10cm": 0.286}
+OPENING_KEYS = tuple(REAL_OPENINGS)
 
 
 def cpu_now() -> float:
@@ -146,6 +149,7 @@ def main() -> None:
     st = dataset_stats(data)
     real_sizes = REAL_JACQUARD["object_long_side_cm"]
     sizes = st["object_size_cm"]
+    grasp_spread = st["grasp_spread"]
     ours_stereo = stereo_medians(data)
     real_stereo = {k: statistics.median(r[k] for r in real_figures(SAMPLES)) for k in FIGURES} \
         if SAMPLES.is_dir() else REAL
@@ -177,6 +181,12 @@ def main() -> None:
     if drawn:
         print("  drawn longest side deciles, cm: " + " ".join(f"{v:.1f}" for v in drawn.values())
               + f"; {yields['objects_redrawn']} objects redrawn ({yields['size_redraws']} redraws)")
+    if grasp_spread and grasp_spread["elongated"]["scenes"]:
+        e, real_e = grasp_spread["elongated"], REAL_JACQUARD["grasp_spread"]["elongated"]
+        row(f"elongated scenes ({e['scenes']}): grasp span / length, median", f"{e['range_share_median']:.2f}",
+            f"{real_e['range_share_median']:g}")
+        row("elongated scenes whose grasps span < half the length", f"{e['short_span']} of {e['scenes']}",
+            f"{real_e['short_span']} of {real_e['scenes']}")
     for k in FIGURES:
         if k in ours_stereo:
             ratio = ours_stereo[k] / real_stereo[k]
@@ -184,7 +194,8 @@ def main() -> None:
             judged = k != "invalid_image_%"
             row(f"stereo {k}", f"{ours_stereo[k]:.3g} (×{ratio:.2f})", f"{real_stereo[k]:.3g}",
                 (1 / 1.5 <= ratio <= 1.5) if judged else None)
-    for k, real in REAL_OPENINGS.items():
+    real_openings = {k: opening_figures(SAMPLES)[k] for k in OPENING_KEYS} if SAMPLES.is_dir() else REAL_OPENINGS
+    for k, real in real_openings.items():
         if openings.get(k) is not None:
             ok = abs(openings[k] - real) <= 0.1 if k.startswith("ratio") else None
             row(f"openings {k}", f"{openings[k]:.3f}", f"{real:g}", ok)
@@ -221,7 +232,8 @@ def main() -> None:
             print(f"  {law:<12} deciles {deciles}   KS {ks:.2f}")
         print("  real sorted   " + " ".join(f"{v:g}" for v in real_sizes))
     (out / "figures.json").write_text(json.dumps({"yield": yields, "sizes": sizes, "stereo": ours_stereo,
-                                                  "openings": openings, "decomposition": decomp}, indent=1))
+                                                  "openings": openings, "decomposition": decomp,
+                                                  "grasp_spread": grasp_spread}, indent=1))
 
 
 def mask_to_drawn_ratio(root: Path, drawn_cm: dict[str, float]) -> float:

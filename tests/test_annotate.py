@@ -89,13 +89,16 @@ def test_a_scene_without_positions_is_never_stale(box_scene) -> None:
     obj, pose, camera, depth, mask, gen = box_scene
     config = AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=1, batch=1,
                               min_new_positions=2, stale_chunks=1)
-    candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(10))
-    located = [p for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
-    outcomes = run_trials(SceneState(obj, pose), located, physics=gen.physics, gripper=gen.gripper,
-                          trial=gen.trial, jaw=0.02)
-    first = next(i for i, r in enumerate(outcomes) if r.success)
-    assert first > 0  # the scene's first candidate fails: the old rule gave up after it
+    for seed in range(10, 60):  # a candidate order whose first candidate fails
+        candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(seed))
+        located = [p for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+        outcomes = run_trials(SceneState(obj, pose), located, physics=gen.physics, gripper=gen.gripper,
+                              trial=gen.trial, jaw=0.02)
+        first = next(i for i, r in enumerate(outcomes) if r.success)
+        if first > 0:  # the old rule gave up after the first chunk
+            break
+    assert first > 0
     scene = Scene(obj, pose, camera, gen.physics, gen.gripper, gen.trial, given_depth=depth, given_mask=mask)
-    ann = annotate_scene(scene, np.random.default_rng(10), config)
+    ann = annotate_scene(scene, np.random.default_rng(seed), config)
     assert ann.stats["pass1_tried"] == first + 1  # every candidate up to the first success …
     assert ann.stats["positions"] == 1  # … which is kept; its chunk is stale (1 < 2 new): stop

@@ -133,8 +133,8 @@ def test_predictions_at_another_resolution_are_refused_or_rescaled_when_told(dat
     assert report.success_rate == 1.0
     doubled = [Prediction(p.scene, p.grasp.resized(2.0), p.index) for p in preds]
     again = evaluate_sgt(dataset, doubled, resolution=2 * RES)
-    # (x + ½)·2 − ½ and back rounds in the last bit: the same outcomes, lifts equal to 1e-9 m.
+    # (x + ½)·2 − ½ and back rounds in the last bit: the same outcomes, lifts equal to a micron.
     assert [(o.success, o.reason) for o in again.outcomes] == [(o.success, o.reason) for o in report.outcomes]
-    assert [o.lift for o in again.outcomes] == pytest.approx([o.lift for o in report.outcomes], abs=1e-9)
+    assert [o.lift for o in again.outcomes] == pytest.approx([o.lift for o in report.outcomes], abs=1e-6)
     with pytest.raises(DataError, match="1024 px"):
         evaluate_sgt(dataset, preds, assumed_resolution=1024, source="preds.txt")

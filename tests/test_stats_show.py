@@ -8,7 +8,8 @@ from PIL import Image
 
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import Grasp
-from jacquard.stats import dataset_stats
+from jacquard.stats import dataset_stats, grasp_spread, near_pairs, spread_figures
+from jacquard.yields import REAL_JACQUARD
 from jacquard.visualize import colorize, draw_grasps, grasp_colour, show
 
 
@@ -45,6 +46,43 @@ def test_stats_on_real_samples(samples_root):
     assert s["positions_per_scene_median"] == 30.5
     # Every position's first row is a 2 cm jaw: the 2 cm class counts one row per position.
     assert s["jaw_size_histogram_cm"]["2 cm"] == 1293
+    assert s["near_pairs_per_position"] == pytest.approx(273 / 1293)
+
+
+def test_grasp_spread_tells_short_span_labels_from_end_to_end_ones():
+    mask = np.zeros((60, 200), dtype=bool)
+    mask[25:35, 20:180] = True  # a 160 x 10 px bar along x
+    middle = np.array([[x, 30.0] for x in np.linspace(90, 110, 21)])
+    along = np.array([[x, 30.0] for x in np.linspace(25, 175, 31)])
+    aspect, share_middle, rms_middle = grasp_spread(mask, middle)
+    assert aspect > 10
+    assert share_middle == pytest.approx(18 / 159, abs=0.01) and rms_middle < 0.2
+    _, share_along, rms_along = grasp_spread(mask, along)
+    assert share_along == pytest.approx(135 / 159, abs=0.01) and rms_along == pytest.approx(0.94, abs=0.03)
+    assert grasp_spread(mask, np.zeros((0, 2))) is None
+    # near pairs: 10 px apart at 512 px is 20 px at 1024 (not near); 9 px is; 30° apart never is
+    a, b, c = Grasp(100, 30, 0, 20, 5), Grasp(109, 30, 10, 20, 5), Grasp(100, 30, 40, 20, 5)
+    assert near_pairs([a, b, c], 512) == 1
+    assert near_pairs([a, Grasp(110, 30, 0, 20, 5)], 512) == 0
+    square = np.zeros((60, 60), dtype=bool)
+    square[10:50, 10:50] = True
+    figures = spread_figures([{"grasp_spread": grasp_spread(mask, middle)},
+                              {"grasp_spread": grasp_spread(mask, along)},
+                              {"grasp_spread": grasp_spread(square, middle[:, ::-1] / 4 + 5)}, {}])
+    assert figures["all"]["scenes"] == 3
+    assert figures["elongated"]["scenes"] == 2 and figures["elongated"]["short_span"] == 1
+
+
+@pytest.mark.samples
+def test_real_samples_are_labelled_end_to_end(samples_root):
+    """The reference figures of REAL_JACQUARD are what jacquard.stats measures on the samples."""
+    s = dataset_stats(samples_root)["grasp_spread"]
+    for kind in ("all", "elongated"):
+        ref = REAL_JACQUARD["grasp_spread"][kind]
+        assert s[kind]["scenes"] == ref["scenes"]
+        assert s[kind]["range_share_median"] == pytest.approx(ref["range_share_median"], abs=0.005)
+        assert s[kind]["rms_ratio_median"] == pytest.approx(ref["rms_ratio_median"], abs=0.005)
+    assert s["elongated"]["short_span"] == 0
 
 
 def test_draw_grasps_marks_jaw_sides_darker():

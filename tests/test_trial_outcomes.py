@@ -250,3 +250,19 @@ def test_approach_rejection_is_the_start_pose_not_the_grasp_pose():
     for setup, expected in ((near, Outcome.REJECTED_COLLISION), (far, None)):
         sim = GraspSimulator(setup.obj, setup.grasp.jaw, trial=setup.trial)
         assert sim.reject(on_plane(setup.obj), setup.grasp) is expected
+
+
+def test_a_long_bar_holds_near_its_end_as_real_jacquard_labels_it():
+    """Real Jacquard labels long objects end to end; rubber pads' 5 mm of torsional friction let a
+    60 cm, 0.6 kg bar turn out of the fingers when held 25 cm from its centre, the default does not,
+    and at the centre both hold (so the setting changes only what torque decides)."""
+    length, side = 0.60, 0.03
+    bar = box(length, side, side, density=0.6 / (length * side * side))
+
+    def across(x: float) -> GraspPose:
+        return GraspPose(np.array([x, 0.0, side]), DOWN, (0.0, 1.0, 0.0), side, 0.02)
+
+    rubber = GripperConfig(finger_friction=(1.0, 0.005, 0.0001))
+    _check(Setup(bar, across(0.25)), Outcome.SUCCESS)
+    _check(Setup(bar, across(0.25), gripper=rubber), Outcome.NOT_LIFTED)
+    _check(Setup(bar, across(0.0), gripper=rubber), Outcome.SUCCESS)

@@ -66,13 +66,15 @@ def stats(
         return
     summary = Table(title=f"Jacquard dataset {s['root']}", show_header=False)
     for key in ("objects", "scenes", "grasps", "positions", "positions_per_scene_median",
-                "variants_per_position_mean", "perfect_depth_range_m", "stereo_depth_range_m",
+                "near_pairs_per_position", "variants_per_position_mean", "perfect_depth_range_m", "stereo_depth_range_m",
                 "stereo_invalid_fraction_mean", "stereo_invalid_fraction_median"):
         v = s[key]
         if isinstance(v, float):
             v = f"{v:.4g}"
         elif isinstance(v, list):
             v = " – ".join(f"{x:.4f}" for x in v)
+        if key == "near_pairs_per_position" and v is not None:
+            v = f"{v} (real Jacquard {s['reference']['near_pairs_per_position']:g})"
         summary.add_row(key.replace("_", " "), "n/a" if v is None else str(v))
     console.print(summary)
     for key, title, unit in (("jaw_size_histogram_cm", "jaw sizes", "grasps"),
@@ -110,6 +112,19 @@ def print_size_and_yield(s: dict) -> None:
         for side in ("long", "short"):
             ours = " ".join(f"{v:.1f}" for v in sizes[f"{side}_side_deciles"].values())
             t.add_row(side, ours, " ".join(f"{v:g}" for v in ref[f"object_{side}_side_cm"]))
+        console.print(t)
+    spread_now, spread_real = s["grasp_spread"], ref["grasp_spread"]
+    if spread_now:
+        t = Table(title="grasp centres along the object's long axis (medians over scenes)")
+        for col in ("scenes", "count", "5–95% range / length", "RMS / object's RMS",
+                    "elongated: grasps span < ½ the length"):
+            t.add_column(col)
+        for kind in ("all", "elongated"):
+            for who, f in (("this dataset", spread_now[kind]), ("real Jacquard samples", spread_real[kind])):
+                if f["scenes"]:
+                    short = f"{f['short_span']}" if "short_span" in f else "-"
+                    t.add_row(f"{kind}, {who}", str(f["scenes"]), f"{f['range_share_median']:.2f}",
+                              f"{f['rms_ratio_median']:.2f}", short)
         console.print(t)
     if s["yield"]:
         print_yield(console, s["yield"])

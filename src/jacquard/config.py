@@ -133,6 +133,15 @@ class SettleConfig(_Config):
         return data
 
 
+# Torsional friction of the pads (m): the torque about the closing axis they resist per newton of grip.
+# A 2 cm rubber pad resists about 5 mm; then a long object held away from its centre of mass turns
+# out of the fingers, and only its middle is labelled. Real Jacquard labels long objects end to end
+# (grasp centres span 88% of an elongated sample's length; 1 cm jaws as often far out as near the
+# centre), so its simulated gripper held them: 0.2 m makes our trials do the same (measured in
+# docs/objects.md, "Long objects").
+TORSIONAL_FRICTION_M = 0.2
+
+
 class GripperConfig(_Config):
     """A parallel-jaw gripper: a palm and two box fingers (geometry documented in ``sim.gripper``)."""
 
@@ -144,7 +153,9 @@ class GripperConfig(_Config):
     finger_length: float = Field(0.05, gt=0, description="finger extent along the approach axis, m")
     finger_mass: float = Field(0.1, gt=0, description="kg, each")
     finger_friction: Triple = Field(
-        (1.0, 0.005, 0.0001), description="rubber pads: sliding, torsional, rolling"
+        (1.0, TORSIONAL_FRICTION_M, 0.0001),
+        description="pads: sliding, torsional (m), rolling (m); the torsional term is set so that long "
+        "objects get grasps end to end, as real Jacquard's do (docs/objects.md); 0.005 is a rubber pad's",
     )
     palm_depth: float = Field(0.02, gt=0, description="palm extent along the approach axis, m")
     palm_min_width: float = Field(0.02, gt=0, description="palm extent along the jaw axis is max(jaw, this)")
@@ -446,7 +457,9 @@ class DedupConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    position_px: float = Field(12.0, ge=0, description="centre distance at 1024 px")
+    position_px: float = Field(
+        20.0, ge=0, description="centre distance at 1024 px: 20 packs positions as densely as real "
+        "Jacquard's (0.21 pairs of positions within 20 px and 15° per position; docs/objects.md)")
     angle_deg: float = Field(15.0, ge=0, description="angle difference modulo 180°")
     opening_px: float = Field(25.0, ge=0, description="opening difference at 1024 px")
 

@@ -17,6 +17,9 @@ from jacquard.yields import REAL_JACQUARD, spread, yield_figures
 NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
 OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
 OPENING_BINS_CM = (0, 2, 4, 6, 8, 10, 12, 15, 20, np.inf)
+ELONGATED_ASPECT = 2.5  # the mask's long / short RMS extent from which an object counts as elongated
+NEAR_PAIR_PX, NEAR_PAIR_DEG = 20.0, 15.0  # at 1024 px: how close two positions of a scene count as a near pair
+SHORT_SPAN_SHARE = 0.5  # an elongated scene whose grasps span less of its length is labelled in one place
 
 
 def _histogram(values: list[float], edges: tuple[float, ...], unit: str) -> dict[str, int]:
@@ -49,6 +52,63 @@ def object_size_cm(mask: np.ndarray, depth: np.ndarray, camera: Camera) -> tuple
     return float(max(a, b)), float(min(a, b))
 
 
+def grasp_spread(mask: np.ndarray, centres: np.ndarray) -> tuple[float, float, float] | None:
+    """How grasp centres spread along the object's long axis: ``(aspect, range_share, rms_ratio)``.
+
+    The long axis is the principal axis of the mask's pixels; ``aspect`` the ratio of the mask's RMS
+    extents along its two axes; ``range_share`` the 5–95% range of the grasp centres along the long
+    axis over the mask's length; ``rms_ratio`` their RMS distance from the mask's centroid along it
+    over the mask pixels' own (1 when grasps are spread like the object). Real Jacquard labels a long
+    object end to end; a gripper that only holds a long object near its centre of mass labels its
+    middle. None without mask pixels or grasps.
+    """
+    rows, cols = np.nonzero(mask)
+    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+    if len(rows) < 3 or not len(centres):
+        return None
+    pixels = np.stack([cols, rows], axis=1).astype(float)
+    centroid = pixels.mean(axis=0)
+    variances, axes = np.linalg.eigh(np.cov((pixels - centroid).T))
+    along = (pixels - centroid) @ axes[:, 1]
+    grasps = (centres - centroid) @ axes[:, 1]
+    length = float(along.max() - along.min())
+    aspect = float(np.sqrt(variances[1] / max(variances[0], 1e-12)))
+    q05, q95 = np.quantile(grasps, [0.05, 0.95])
+    rms = float(np.sqrt(np.mean(grasps**2)) / max(np.sqrt(np.mean(along**2)), 1e-12))
+    return aspect, float((q95 - q05) / max(length, 1e-12)), rms
+
+
+def near_pairs(groups: list, width: int) -> int:
+    """Pairs of a scene's grasp positions within :data:`NEAR_PAIR_PX` (at 1024 px) and
+    :data:`NEAR_PAIR_DEG` of each other: how densely positions are packed (real Jacquard: 0.21 pairs
+    per position)."""
+    if len(groups) < 2:
+        return 0
+    xy = np.array([[g.x, g.y] for g in groups]) * (1024.0 / width)
+    theta = np.array([g.theta for g in groups])
+    distance = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    angle = np.abs((theta[:, None] - theta[None] + 90.0) % 180.0 - 90.0)
+    return int(np.triu((distance < NEAR_PAIR_PX) & (angle < NEAR_PAIR_DEG), 1).sum())
+
+
+def spread_figures(per_scene: list[dict]) -> dict | None:
+    """Medians of :func:`grasp_spread` over all labelled scenes and over the elongated ones (mask
+    aspect at least :data:`ELONGATED_ASPECT`), and how many are labelled in one place only (grasps
+    spanning less than :data:`SHORT_SPAN_SHARE` of the length)."""
+    found = [s["grasp_spread"] for s in per_scene if "grasp_spread" in s]
+    if not found:
+        return None
+
+    def medians(rows: list) -> dict:
+        return {"scenes": len(rows),
+                "range_share_median": float(np.median([r[1] for r in rows])) if rows else None,
+                "rms_ratio_median": float(np.median([r[2] for r in rows])) if rows else None}
+
+    elongated = [r for r in found if r[0] >= ELONGATED_ASPECT]
+    return {"all": medians(found),
+            "elongated": {**medians(elongated), "short_span": sum(r[1] < SHORT_SPAN_SHARE for r in elongated)}}
+
+
 def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     """Per-scene figures; depth-based ones only when the scene has the files."""
     grasps = scene.grasps if scene.has("grasps") else []
@@ -56,6 +116,12 @@ def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     out: dict = {"object": scene.obj_id, "grasps": len(grasps), "positions": len(groups), "jaws_cm": [],
                  "openings_px": [g.opening for g in groups], "openings_cm": [],
                  "variants": [len(g.jaws) for g in groups]}
+    if groups and scene.has("mask"):
+        out["near_pairs"] = near_pairs(groups, scene.mask.shape[1])
+    if grasps and scene.has("mask"):
+        spread_here = grasp_spread(scene.mask > 0, np.array([[g.x, g.y] for g in grasps]))
+        if spread_here is not None:
+            out["grasp_spread"] = spread_here
     if scene.has("perfect_depth"):
         depth = scene.perfect_depth
         out["perfect_depth_range"] = (float(depth.min()), float(depth.max()))
@@ -115,6 +181,8 @@ def dataset_stats(root: str | Path) -> dict:
         "grasps": sum(s["grasps"] for s in per_scene),
         "positions": sum(positions),
         "positions_per_scene_median": float(np.median(positions)) if positions else 0.0,
+        "near_pairs_per_position": (sum(s.get("near_pairs", 0) for s in per_scene) / sum(positions)
+                                    if sum(positions) else None),
         "variants_per_position_mean": float(np.mean(gather("variants"))) if gather("variants") else 0.0,
         "jaw_size_histogram_cm": {f"{n:g} cm": jaw_classes.get(n, 0) for n in NOMINAL_JAWS_CM},
         "opening_histogram_px": _histogram(gather("openings_px"), OPENING_BINS_PX, "px"),
@@ -124,6 +192,7 @@ def dataset_stats(root: str | Path) -> dict:
         "stereo_invalid_fraction_mean": float(np.mean(invalid)) if invalid else None,
         "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
         "object_size_cm": object_sizes(sizes),
+        "grasp_spread": spread_figures(per_scene),
         "yield": yield_figures(records) if records else None,
         "reference": REAL_JACQUARD,
         "manifest": manifest_summary(records),

@@ -28,6 +28,11 @@ REAL_JACQUARD: dict[str, Any] = {
     # jacquard.stats.object_size_cm, median over each object's scenes, sorted
     "object_long_side_cm": [9.0, 10.1, 10.9, 13.5, 21.3, 27.4, 28.4, 39.5, 52.4, 60.1],
     "object_short_side_cm": [3.9, 8.1, 8.9, 9.0, 9.1, 9.5, 12.4, 17.3, 21.3, 24.8],
+    "near_pairs_per_position": 0.21,  # jacquard.stats.near_pairs on the samples (273 for 1,293 positions)
+    # jacquard.stats.spread_figures on the 48 samples (20 elongated scenes of 4 objects, 9.7–62 cm)
+    "grasp_spread": {"all": {"scenes": 48, "range_share_median": 0.79, "rms_ratio_median": 0.99},
+                     "elongated": {"scenes": 20, "range_share_median": 0.88, "rms_ratio_median": 1.0,
+                                   "short_span": 0}},
 }
 LABELLED, UNGRASPABLE, FAILED = "labelled", "ungraspable_at_size", "failed"
 
