@@ -30,6 +30,7 @@ from jacquard.grasp import Grasp
 from jacquard.scene import Scene
 from jacquard.service.trials import load_scene
 from jacquard.sim.trial import run_trials
+from jacquard.masks import mask_axes
 from jacquard.stats import ELONGATED_ASPECT, object_size_cm
 
 DISTANCES = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9)  # fractions of the half-length from the mask's centroid
@@ -42,14 +43,11 @@ def axis_grasps(scene, camera) -> tuple[list[Grasp], list[float]] | None:
     """Grasps across an elongated scene's object along its long axis, and each one's distance (as a
     fraction of the half-length); None when the object is not elongated."""
     mask = scene.mask > 0
-    rows, cols = np.nonzero(mask)
-    pixels = np.stack([cols, rows], axis=1).astype(float)
-    centroid = pixels.mean(axis=0)
-    variances, axes = np.linalg.eigh(np.cov((pixels - centroid).T))
-    if np.sqrt(variances[1] / variances[0]) < ELONGATED_ASPECT:
+    axes = mask_axes(mask)
+    if axes is None or axes.aspect < ELONGATED_ASPECT:
         return None
-    long_axis, short_axis = axes[:, 1], axes[:, 0]
-    along, across = (pixels - centroid) @ long_axis, (pixels - centroid) @ short_axis
+    centroid, long_axis, short_axis = axes.centroid, axes.major, axes.minor
+    along, across = axes.offsets @ long_axis, axes.offsets @ short_axis
     px_per_cm = camera.intrinsics.fx * 0.01 / float(np.median(scene.perfect_depth[mask]))
     theta = float(np.degrees(np.arctan2(short_axis[1], short_axis[0])))
     grasps, distances = [], []

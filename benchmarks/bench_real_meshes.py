@@ -194,7 +194,10 @@ def main() -> None:
             judged = k != "invalid_image_%"
             row(f"stereo {k}", f"{ours_stereo[k]:.3g} (×{ratio:.2f})", f"{real_stereo[k]:.3g}",
                 (1 / 1.5 <= ratio <= 1.5) if judged else None)
-    real_openings = {k: opening_figures(SAMPLES)[k] for k in OPENING_KEYS} if SAMPLES.is_dir() else REAL_OPENINGS
+    real_openings = REAL_OPENINGS
+    if SAMPLES.is_dir():
+        measured = opening_figures(SAMPLES)
+        real_openings = {k: measured[k] for k in OPENING_KEYS}
     for k, real in real_openings.items():
         if openings.get(k) is not None:
             ok = abs(openings[k] - real) <= 0.1 if k.startswith("ratio") else None

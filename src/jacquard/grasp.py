@@ -38,6 +38,11 @@ def angle_difference(a_deg: float, b_deg: float) -> float:
     return min(d, 180.0 - d)
 
 
+def angle_differences(a_deg: np.ndarray, b_deg: np.ndarray) -> np.ndarray:
+    """:func:`angle_difference` of arrays, broadcast."""
+    return np.abs((np.asarray(a_deg) - np.asarray(b_deg) + 90.0) % 180.0 - 90.0)
+
+
 @dataclass(frozen=True)
 class Grasp:
     """One grasp rectangle in pixels (see the module docstring for the convention)."""

@@ -10,6 +10,8 @@ import numpy as np
 
 from jacquard.camera import Camera
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene, dataset_camera
+from jacquard.grasp import angle_differences
+from jacquard.masks import mask_axes
 from jacquard.pipeline.card import read_card
 from jacquard.pipeline.manifest import read_manifest
 from jacquard.yields import REAL_JACQUARD, spread, yield_figures
@@ -62,20 +64,16 @@ def grasp_spread(mask: np.ndarray, centres: np.ndarray) -> tuple[float, float, f
     object end to end; a gripper that only holds a long object near its centre of mass labels its
     middle. None without mask pixels or grasps.
     """
-    rows, cols = np.nonzero(mask)
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-    if len(rows) < 3 or not len(centres):
+    axes = mask_axes(mask) if np.count_nonzero(mask) >= 3 else None
+    if axes is None or not len(centres):
         return None
-    pixels = np.stack([cols, rows], axis=1).astype(float)
-    centroid = pixels.mean(axis=0)
-    variances, axes = np.linalg.eigh(np.cov((pixels - centroid).T))
-    along = (pixels - centroid) @ axes[:, 1]
-    grasps = (centres - centroid) @ axes[:, 1]
+    along = axes.offsets @ axes.major
+    grasps = (centres - axes.centroid) @ axes.major
     length = float(along.max() - along.min())
-    aspect = float(np.sqrt(variances[1] / max(variances[0], 1e-12)))
     q05, q95 = np.quantile(grasps, [0.05, 0.95])
     rms = float(np.sqrt(np.mean(grasps**2)) / max(np.sqrt(np.mean(along**2)), 1e-12))
-    return aspect, float((q95 - q05) / max(length, 1e-12)), rms
+    return axes.aspect, float((q95 - q05) / max(length, 1e-12)), rms
 
 
 def near_pairs(groups: list, width: int) -> int:
@@ -87,7 +85,7 @@ def near_pairs(groups: list, width: int) -> int:
     xy = np.array([[g.x, g.y] for g in groups]) * (1024.0 / width)
     theta = np.array([g.theta for g in groups])
     distance = np.linalg.norm(xy[:, None] - xy[None], axis=2)
-    angle = np.abs((theta[:, None] - theta[None] + 90.0) % 180.0 - 90.0)
+    angle = angle_differences(theta[:, None], theta[None])
     return int(np.triu((distance < NEAR_PAIR_PX) & (angle < NEAR_PAIR_DEG), 1).sum())
 
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from jacquard.config import DedupConfig
-from jacquard.grasp import Grasp
+from jacquard.grasp import Grasp, angle_differences
 
 
 class KeptGrasps:
@@ -33,7 +33,7 @@ class KeptGrasps:
         x, y, angle, opening = grasp.as_tuple()[:4]
         k = self._rows
         return bool(np.any((np.hypot(k[:, 0] - x, k[:, 1] - y) < self._position)
-                           & (np.abs((k[:, 2] - angle + 90.0) % 180.0 - 90.0) < self._angle)
+                           & (angle_differences(k[:, 2], angle) < self._angle)
                            & (np.abs(k[:, 3] - opening) < self._opening)))
 
     def add(self, grasp: Grasp) -> bool:

@@ -21,6 +21,7 @@ import numpy as np
 
 from jacquard.annotate.openings import closing_widths
 from jacquard.grasp import Grasp, normalize_angle
+from jacquard.masks import mask_axes
 
 OPENING_PER_WIDTH = 1.2
 JAW_PER_OPENING = 0.5
@@ -33,12 +34,11 @@ def mask_baseline(mask: np.ndarray) -> Grasp | None:
     if len(xs) == 0:
         return None
     cx, cy = float(xs.mean()), float(ys.mean())
-    if len(xs) == 1:
+    axes = mask_axes(mask)
+    if axes is None:  # a single pixel
         theta = 0.0
     else:
-        cov = np.cov(np.stack([xs - cx, ys - cy]).astype(float))
-        _, vectors = np.linalg.eigh(cov)  # ascending: column 0 is the minor axis
-        vx, vy = vectors[:, 0]
+        vx, vy = axes.minor
         theta = normalize_angle(math.degrees(math.atan2(vy, vx)))
     widths = closing_widths(mask, np.array([[cx, cy]]), np.array([theta]))
     width = float(widths.width_px[0])
