@@ -13,7 +13,8 @@ otherwise, as a new user would run ``jacquard generate --objects FOLDER``.
 2. The dataset is generated (rendered, all workers); then, beside the real figures:
    scene yield (target ≥ 90%), lines and positions per labelled scene (targets: medians within
    ×1.5 of 106 and 30.5), object sizes (the mask's long side in cm, per object; KS distance to the
-   real samples), the stereo figures of ``bench_stereo_fidelity.py`` (each within ×1.5 of real),
+   real samples), the stereo figures of ``bench_stereo_fidelity.py`` (each within ×1.5 of real;
+   the two shares of the image are printed but not judged, the sensor being judged per object pixel),
    the opening / object-width ratio quartiles (each within ±0.1 of real) and the share of openings
    above 10 cm, decomposition seconds (target: median ≤ 15 s), CPU seconds per scene by stage.
 3. The size laws against the real samples: each law's deciles through the mask-to-longest-side
@@ -95,6 +96,12 @@ def law_comparison(ratio: float, real: list[float], seed: int = 0) -> list[tuple
         ks = scistats.ks_2samp(real, drawn).statistic
         rows.append((law, " ".join(f"{np.percentile(drawn, p):.0f}" for p in range(10, 100, 10)), ks))
     return rows
+
+
+IMAGE_SHARES = ("invalid_image_%", "invalid_image_no_left_band_%")
+IMAGE_SHARE_NOTE = ("shares of the image: they grow with how much of the view the objects fill (shadows "
+                    "hug the object), so they compare object mixes as much as sensors; the whole image "
+                    "also holds real's left-edge band, which our rig has not by design")
 
 
 def row(name: str, ours: str, real: str, ok: bool | None = None) -> None:
@@ -190,10 +197,12 @@ def main() -> None:
     for k in FIGURES:
         if k in ours_stereo:
             ratio = ours_stereo[k] / real_stereo[k]
-            # the whole-image figure includes real's left-edge band, which our rig does not have by design
-            judged = k != "invalid_image_%"
-            row(f"stereo {k}", f"{ours_stereo[k]:.3g} (×{ratio:.2f})", f"{real_stereo[k]:.3g}",
-                (1 / 1.5 <= ratio <= 1.5) if judged else None)
+            # Image shares grow with the objects' size in the view (see IMAGE_SHARE_NOTE): printed, and
+            # the sensor judged per object pixel.
+            judged = k not in IMAGE_SHARES
+            row(f"stereo {k}" + ("" if judged else " *"), f"{ours_stereo[k]:.3g} (×{ratio:.2f})",
+                f"{real_stereo[k]:.3g}", (1 / 1.5 <= ratio <= 1.5) if judged else None)
+    print(f"  * {IMAGE_SHARE_NOTE}")
     real_openings = REAL_OPENINGS
     if SAMPLES.is_dir():
         measured = opening_figures(SAMPLES)

@@ -42,29 +42,36 @@ from jacquard.scene import SceneRecord
 from jacquard.seeds import derive_seed
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
-FIGURES = ("invalid_image_%", "invalid_image_no_left_band_%", "invalid_object_%", "mae_image_mm",
-           "mae_object_mm")
-REAL = {"invalid_image_%": 0.18, "invalid_image_no_left_band_%": 0.10, "invalid_object_%": 2.4,
-        "mae_image_mm": 2.3, "mae_object_mm": 3.2}
+FIGURES = ("invalid_image_%", "invalid_image_no_left_band_%", "invalid_per_object_px_%",
+           "invalid_object_%", "mae_image_mm", "mae_object_mm")
+REAL = {"invalid_image_%": 0.18, "invalid_image_no_left_band_%": 0.10, "invalid_per_object_px_%": 6.1,
+        "invalid_object_%": 2.4, "mae_image_mm": 2.3, "mae_object_mm": 3.2}
 # Half of real Jacquard's invalid image pixels (0.18%) lie in the leftmost eighth of the columns: a
 # band along the left edge (its two leftmost columns are 13.7% invalid), where its sensor's other
 # camera did not see. Our rig covers the whole RGB view by design (tests/test_stereo.py
 # ::test_no_invalid_band_at_image_edges), so the fair image figure leaves those columns out (real:
 # 0.10% of the remaining pixels).
 LEFT_BAND = 1 / 8
+# Shadows and occlusions hug the object, so an image's invalid share grows with the object's size in
+# the view: a set of larger objects than the ten real samples (their masks fill at most 7.9% of the
+# image) misses the image figures at the same sensor. "invalid_per_object_px_%" (invalid pixels
+# outside the left band per object pixel there) compares the sensor itself across object mixes.
 TOLERANCE = 1.5
 Scene = tuple[SceneRecord, PreparedObject, MeshRaycaster, np.ndarray, np.ndarray]
 
 
 def figures(stereo: np.ndarray, perfect: np.ndarray, mask: np.ndarray) -> dict[str, float]:
-    """The four figures of one scene (and the invalid fraction of the 2-px image border)."""
+    """The figures of one scene (and the invalid fraction of the 2-px image border)."""
     invalid = stereo == STEREO_INVALID
     valid = ~invalid & np.isfinite(perfect) & (perfect > 0)
     error = np.abs(stereo.astype(np.float64) - perfect)
     border = max(invalid[:, :2].mean(), invalid[:, -2:].mean(), invalid[:2].mean(), invalid[-2:].mean())
+    band = int(invalid.shape[1] * LEFT_BAND)
+    object_px = int(mask[:, band:].sum())
     return {
         "invalid_image_%": 100 * invalid.mean(),
-        "invalid_image_no_left_band_%": 100 * invalid[:, int(invalid.shape[1] * LEFT_BAND):].mean(),
+        "invalid_image_no_left_band_%": 100 * invalid[:, band:].mean(),
+        "invalid_per_object_px_%": 100 * invalid[:, band:].sum() / object_px if object_px else float("nan"),
         "invalid_object_%": 100 * invalid[mask].mean() if mask.any() else float("nan"),
         "mae_image_mm": 1000 * error[valid].mean(),
         "mae_object_mm": 1000 * error[valid & mask].mean() if (valid & mask).any() else float("nan"),
