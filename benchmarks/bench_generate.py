@@ -1,7 +1,9 @@
 """Benchmark: seconds per generated scene by stage, the 1 → N worker speed-up, and a Jacquard-size cost.
 
-Run: ``python benchmarks/bench_generate.py [--objects builtin:3] [--scenes-per-object 4]
-[--resolution 1024] [--workers 1 2] [--rounds 2] [--keep DIR]``
+Run: ``python benchmarks/bench_generate.py [--objects builtin:3 | real | FOLDER] [--scenes-per-object 4]
+[--resolution 1024] [--workers 1 2] [--rounds 2] [--before JSON] [--keep DIR]``
+
+``--objects real`` is the real-mesh evaluation set (``benchmarks/real_meshes.py``, fetched with pip).
 
 The same jobs (default settings: 1024², 2000 candidates, rendering on) are generated once per run, each
 into its own folder and in its own fresh process, so every run pays its own start-up (spawning
@@ -29,8 +31,16 @@ sees.
 ``--rounds R`` repeats the runs in alternating order and reports medians, since the machine's speed
 drifts over minutes.
 
-Projected cost of a Jacquard-size run: 54,000 scenes × (median wall seconds × workers / scenes) of the
-largest worker count, in core-hours (on this machine's cores; a scene that fails costs its time too).
+CPU seconds per scene, all stages: each object is decomposed first into an empty hull cache (CPU
+seconds of this process and its CoACD children), and that cost is shared among Jacquard's 4.69 scenes
+per object (54,485 scenes of 11,619 objects); the scenes' own stages are the worker's CPU seconds
+of the 1-worker-on-1-CPU run (target: ≤ 10 s at 1024²). ``--before JSON`` (overrides of the
+settings, e.g. ``'{"annotation": {"dedup": {"position_px": 12}}}'``) adds a run of 1 worker on 1 CPU
+with those settings to every round, its stages printed beside the default's.
+
+Projected cost of a Jacquard-size run (54,485 scenes): from those CPU seconds, and from the wall time
+of the largest worker count (median wall seconds × workers / scenes: what this machine's cores
+deliver, start-up and tail included; a scene that fails costs its time too), in core-hours.
 """
 
 from __future__ import annotations
@@ -38,6 +48,7 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import json
 import multiprocessing
 import os
 import tempfile
@@ -50,6 +61,7 @@ import numpy as np
 
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
+from bench_real_meshes import DEFAULT_SET, cpu_now
 from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.cpus import process_cpu_count, process_cpus
 from jacquard.objects.source import resolve_objects
@@ -58,8 +70,10 @@ from jacquard.pipeline.run import generate_dataset
 from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import Scene
+from real_meshes import fetch_real_meshes
 
-JACQUARD_SCENES = 54_000
+JACQUARD_SCENES = 54_485
+JACQUARD_OBJECTS = 11_619
 TIMING_FILES = {"manifest.jsonl", "dataset.json"}
 
 
@@ -115,18 +129,31 @@ def stage_means(summary: GenerateSummary) -> dict[str, float]:
     return {k: float(np.mean([s.seconds.get(k, 0.0) for s in ran])) for k in stages}
 
 
+def decomposition_cpu(spec: str, config: GenerateConfig) -> dict[str, float]:
+    """CPU seconds (this process and its CoACD children) to prepare each object with an empty hull
+    cache; the objects stay in the cache for the runs."""
+    out = {}
+    for ref in resolve_objects(spec, seed=config.seed):
+        t = cpu_now()
+        prepare_scene_object(ref, config)
+        out[ref.name] = cpu_now() - t
+    return out
+
+
 @dataclass(frozen=True)
 class Run:
     workers: int
     cpus: int
+    before: bool = False  # with the --before settings
 
     @property
     def label(self) -> str:
         w = f"{self.workers} worker{'s' if self.workers > 1 else ''}"
-        return f"{w} on {self.cpus} CPU{'s' if self.cpus > 1 else ''}"
+        return f"{w} on {self.cpus} CPU{'s' if self.cpus > 1 else ''}" + (", before" if self.before else "")
 
     def folder(self, base: Path, round_: int) -> Path:
-        return base / f"round-{round_}" / f"workers-{self.workers}-cpus-{self.cpus}"
+        return base / f"round-{round_}" / (f"workers-{self.workers}-cpus-{self.cpus}"
+                                           + ("-before" if self.before else ""))
 
 
 def listed(values: list[float]) -> str:
@@ -167,21 +194,31 @@ def timed_run(run: Run, spec: str, out: Path, config: GenerateConfig) -> Timing:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--objects", default="builtin:3")
+    ap.add_argument("--objects", default="builtin:3", help="an object spec, or real: the real-mesh set")
     ap.add_argument("--scenes-per-object", type=int, default=4)
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--candidates", type=int, default=None, help="default: the sampler's (2000)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--rounds", type=int, default=2, help="repeat the runs, alternating their order")
+    ap.add_argument("--before", help="JSON overrides of the settings: also run 1 worker on 1 CPU with them")
     ap.add_argument("--keep", type=Path, help="generate here (a sub-folder per round and run)")
     args = ap.parse_args()
 
-    overrides: dict = {"scenes_per_object": args.scenes_per_object, "resolution": args.resolution}
+    if args.objects == "real":
+        if not DEFAULT_SET.is_dir():
+            fetch_real_meshes(DEFAULT_SET)
+        args.objects = str(DEFAULT_SET)
+    base = args.keep or Path(tempfile.mkdtemp(prefix="jacquard-bench-generate-"))
+    overrides: dict = {"scenes_per_object": args.scenes_per_object, "resolution": args.resolution,
+                       "objects": {"cache_dir": str(base / "hulls")}}
     if args.candidates:
         overrides["annotation"] = {"sampler": {"candidates": args.candidates}}
     config = GenerateConfig.load(None, overrides)
-    for ref in resolve_objects(args.objects, seed=config.seed):  # warm the decomposition cache
-        prepare_scene_object(ref, config)
+    before = GenerateConfig.model_validate(merged(config.model_dump(), json.loads(args.before))) \
+        if args.before else None
+    decomposition = decomposition_cpu(args.objects, config)  # also warms the cache for every run
+    if before is not None and before.objects != config.objects:
+        print("--before changes the objects' settings: their decomposition is timed with the default's")
 
     ncpu = process_cpu_count()
     top = max(args.workers)
@@ -189,15 +226,15 @@ def main() -> None:
         ap.error(f"{top} workers need {top} CPUs; this process may use {ncpu}")
     scaling = [Run(w, w) for w in sorted(args.workers)]
     runs = scaling + ([Run(1, ncpu)] if ncpu > 1 and Run(1, ncpu) not in scaling else [])
+    runs += [Run(1, 1, before=True)] if before is not None else []
     ceiling_before = machine_ceiling(top)
-    base = args.keep or Path(tempfile.mkdtemp(prefix="jacquard-bench-generate-"))
     print(f"{args.objects} × {args.scenes_per_object} scenes at {args.resolution}², "
           f"{config.annotation.sampler.candidates} candidates, {ncpu} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}; output in {base}")
     timings: dict[Run, list[Timing]] = {run: [] for run in runs}
     for r in range(args.rounds):  # A B C, then C B A, ...: slow drifts of the machine cancel out
         for run in runs if r % 2 == 0 else runs[::-1]:
-            timing = timed_run(run, args.objects, run.folder(base, r), config)
+            timing = timed_run(run, args.objects, run.folder(base, r), before if run.before else config)
             timings[run].append(timing)
             wall, summary = timing.wall, timing.summary
             n = len(summary.ran)
@@ -209,17 +246,19 @@ def main() -> None:
 
     ceiling = (ceiling_before + machine_ceiling(top)) / 2
     print("\nseconds per scene by stage (round 0, mean over the scenes):")
-    shown = [run for run in dict.fromkeys((Run(1, 1), Run(1, ncpu))) if run in timings]
+    shown = [run for run in dict.fromkeys((Run(1, 1), Run(1, 1, True), Run(1, ncpu))) if run in timings]
     means = {run: stage_means(timings[run][0].summary) for run in shown}
     stages = sorted({k for m in means.values() for k in m})
-    print(f"  {'':12s}" + "".join(f"{run.label:>22s}" for run in shown))
+    print(f"  {'':12s}" + "".join(f"{run.label:>28s}" for run in shown))
     for stage in stages:
-        print(f"  {stage:12s}" + "".join(f"{means[run].get(stage, 0.0):22.2f}" for run in shown))
-    print(f"  {'sum':12s}" + "".join(f"{sum(means[run].values()):22.2f}" for run in shown))
+        print(f"  {stage:12s}" + "".join(f"{means[run].get(stage, 0.0):28.2f}" for run in shown))
+    print(f"  {'sum':12s}" + "".join(f"{sum(means[run].values()):28.2f}" for run in shown))
     print(f"  {'wall/scene':12s}" + "".join(
-        f"{timings[run][0].wall / len(timings[run][0].summary.ran):22.2f}" for run in shown))
+        f"{timings[run][0].wall / len(timings[run][0].summary.ran):28.2f}" for run in shown))
 
-    digests = [tree_digest(run.folder(base, r)) for r in range(args.rounds) for run in runs]
+    print_cpu_per_scene(decomposition, {run: timings[run][0].summary for run in shown})
+
+    digests = [tree_digest(run.folder(base, r)) for r in range(args.rounds) for run in runs if not run.before]
     same = all(d == digests[0] for d in digests)
     print(f"\nidentical datasets across runs and rounds: {same} ({len(digests[0])} files)")
 
@@ -257,6 +296,43 @@ def main() -> None:
     print(f"projected Jacquard-size run ({JACQUARD_SCENES:,} scenes) at {top} workers' throughput: "
           f"{JACQUARD_SCENES * core_s / 3600:,.0f} core-hours "
           f"({JACQUARD_SCENES * core_s / 3600 / 24 / top:,.1f} days on {top} cores)")
+    if Run(1, 1) in timings:
+        cpu = all_stages_cpu(decomposition, timings[Run(1, 1)][0].summary)
+        print(f"projected from CPU seconds per scene, all stages ({cpu:.1f} s): "
+              f"{JACQUARD_SCENES * cpu / 3600:,.0f} core-hours ({JACQUARD_SCENES * cpu / 3600 / 16:,.1f} h "
+              f"on 16 cores)")
+
+
+def merged(base: dict, overrides: dict) -> dict:
+    """``base`` with ``overrides`` applied key by key, nested dicts merged."""
+    out = dict(base)
+    for k, v in overrides.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) -> float:
+    """Mean worker CPU seconds per scene plus each object's decomposition shared among Jacquard's
+    scenes per object."""
+    share = float(np.mean(list(decomposition.values()))) * JACQUARD_OBJECTS / JACQUARD_SCENES
+    return float(np.mean([s.cpu_seconds for s in summary.ran])) + share
+
+
+def print_cpu_per_scene(decomposition: dict[str, float], summaries: dict[Run, GenerateSummary]) -> None:
+    """CPU seconds per scene, all stages (target ≤ 10 s), for the runs on one CPU."""
+    values = sorted(decomposition.values())
+    worst = max(decomposition, key=decomposition.get)
+    print(f"\ndecomposition, empty cache, {len(values)} objects: CPU s per object median "
+          f"{np.median(values):.2f}, mean {np.mean(values):.2f}, worst {decomposition[worst]:.1f} ({worst}); "
+          f"shared among {JACQUARD_SCENES / JACQUARD_OBJECTS:.2f} scenes per object: "
+          f"{np.mean(values) * JACQUARD_OBJECTS / JACQUARD_SCENES:.2f} s per scene")
+    for run, summary in summaries.items():
+        if run.cpus != 1:
+            continue
+        cpu = all_stages_cpu(decomposition, summary)
+        share = np.mean(values) * JACQUARD_OBJECTS / JACQUARD_SCENES
+        print(f"CPU s per scene, all stages, {run.label}: {cpu:.2f} (worker {cpu - share:.2f} + "
+              f"decomposition share {share:.2f}); target ≤ 10: {'ok' if cpu <= 10 else 'MISSED'}")
 
 
 if __name__ == "__main__":
