@@ -59,9 +59,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_real_meshes import DEFAULT_SET, cpu_now
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
-from bench_real_meshes import DEFAULT_SET, cpu_now
 from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
 from jacquard.cpus import process_cpu_count, process_cpus
 from jacquard.objects.source import resolve_objects

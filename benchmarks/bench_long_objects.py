@@ -27,10 +27,10 @@ import numpy as np
 from jacquard.config import TORSIONAL_FRICTION_M
 from jacquard.formats.jacquard import JacquardDataset, dataset_camera
 from jacquard.grasp import Grasp
+from jacquard.masks import mask_axes
 from jacquard.scene import Scene
 from jacquard.service.trials import load_scene
 from jacquard.sim.trial import run_trials
-from jacquard.masks import mask_axes
 from jacquard.stats import ELONGATED_ASPECT, object_size_cm
 
 DISTANCES = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9)  # fractions of the half-length from the mask's centroid

@@ -190,7 +190,8 @@ def main() -> None:
               + f"; {yields['objects_redrawn']} objects redrawn ({yields['size_redraws']} redraws)")
     if grasp_spread and grasp_spread["elongated"]["scenes"]:
         e, real_e = grasp_spread["elongated"], REAL_JACQUARD["grasp_spread"]["elongated"]
-        row(f"elongated scenes ({e['scenes']}): grasp span / length, median", f"{e['range_share_median']:.2f}",
+        row(f"elongated scenes ({e['scenes']}): grasp span / length, median",
+            f"{e['range_share_median']:.2f}",
             f"{real_e['range_share_median']:g}")
         row("elongated scenes whose grasps span < half the length", f"{e['short_span']} of {e['scenes']}",
             f"{real_e['short_span']} of {real_e['scenes']}")

@@ -16,8 +16,11 @@ over the reference in the same run, simulated steps per trial, and
 * **agreement**: the share of the candidate trials the reference simulated (not rejected by its
   kinematic pre-check) whose success agrees with the reference's; target ≥ 97%;
 * the confusion (successes gained and lost);
-* **written grasps kept**: the share of written grasps that succeed under the setting, the
-  SGT self-consistency the dataset's labels would have with it; target ≥ 99%.
+* **old labels kept**: the share of the dataset's written grasps that still succeed under the
+  setting. Not a target: written grasps are the reference's successes, so the marginal ones among
+  them fail under any change at all (regression to the mean). The labels a setting writes itself
+  are re-simulated by SGT under that same setting, bit for bit, so their self-consistency stays
+  what ``bench_labels.py`` measures (100% so far).
 
 Built-in settings: ``reference`` (the trial before its phases were shortened: 10 cm approach in
 0.5 s, 0.5 s close, 0.6 s lift and move, 0.2 s hold), ``default`` (the scene's own settings) and the
@@ -126,7 +129,7 @@ def main() -> None:
     ref = tallies[args.reference]
     print(f"\n{len(scenes)} scenes of {args.dataset}; reference: {args.reference}\n")
     print(f"{'setting':14s} {'CPU s':>7s} {'speed-up':>8s} {'steps/trial':>11s} {'agreement':>10s} "
-          f"{'gained':>7s} {'lost':>5s} {'written kept':>13s}")
+          f"{'gained':>7s} {'lost':>5s} {'old labels kept':>16s}")
     for n in names:
         t = tallies[n]
         # A candidate the setting rejects kinematically but the reference simulated counts as a failure.
@@ -135,9 +138,10 @@ def main() -> None:
         gained = sum(b and not a for a, b in pairs)
         lost = sum(a and not b for a, b in pairs)
         kept = t.written_ok / t.written if t.written else float("nan")
-        ok = "ok" if agree >= 0.97 and kept >= 0.99 else "!!"
-        print(f"{n:14s} {t.seconds:7.1f} {ref.seconds / t.seconds:7.2f}× {t.steps / max(t.simulated, 1):11.0f} "
-              f"{agree:10.2%} {gained:7d} {lost:5d} {kept:12.2%}  {ok}")
+        ok = "ok" if agree >= 0.97 else "!!"
+        steps = t.steps / max(t.simulated, 1)
+        print(f"{n:14s} {t.seconds:7.1f} {ref.seconds / t.seconds:7.2f}× {steps:11.0f} "
+              f"{agree:10.2%} {gained:7d} {lost:5d} {kept:15.2%}  {ok}")
     print(f"\nsimulated candidate trials compared: {sum(o is not None for o in ref.outcomes)} "
           f"(reference successes {sum(bool(o) for o in ref.outcomes)}); written grasps: {ref.written}")
     print(json.dumps({n: settings[n] for n in names}))

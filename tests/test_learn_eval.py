@@ -12,7 +12,7 @@ import pytest
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp, angle_difference
 from jacquard.learn.baseline import mask_baseline
-from jacquard.learn.evaluate import EvalData, evaluate_predictions
+from jacquard.learn.evaluate import EvalData, evaluate_predictions, paired
 from jacquard.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
 
 from .test_generate_sgt import run_cli, small_config
@@ -49,6 +49,20 @@ def rotated_box(size: int, centre: tuple[float, float], length: float, width: fl
     return (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
 
 
+def test_paired_counts_and_the_exact_sign_test():
+    ours = [True] * 10 + [False] * 2 + [True] * 5 + [False] * 3
+    base = [False] * 10 + [True] * 2 + [True] * 5 + [False] * 3
+    p = paired(ours, base)
+    assert (p["both"], p["only_predictions"], p["only_baseline"], p["neither"]) == (5, 10, 2, 3)
+    # 2 or fewer of 12 discordant pairs (either side) under a fair coin: 2 * 79 / 4096.
+    assert p["p_value"] == pytest.approx(2 * (1 + 12 + 66) / 4096)
+    assert paired(base, ours)["p_value"] == pytest.approx(p["p_value"])
+    assert paired([True, False], [True, False])["p_value"] == 1.0
+    assert paired([True] * 3, [False] * 3)["p_value"] == pytest.approx(0.25)
+    with pytest.raises(ValueError):
+        paired([True], [True, False])
+
+
 def test_mask_baseline_closes_across_the_minor_axis_at_the_centroid():
     mask = rotated_box(128, (60.0, 70.0), 60.0, 20.0, 30.0)
     g = mask_baseline(mask)
@@ -81,6 +95,14 @@ def test_evaluation_of_a_gg_cnn_format_file(generated, tmp_path):
     assert figures["rect_accuracy"] == 1.0
     assert figures["sgt_trials"] == 4 and figures["sgt_accuracy"] is not None
     assert figures["baseline_rect_accuracy"] is not None and figures["baseline_sgt_accuracy"] is not None
+    # The paired counts add up to the images and agree with both accuracies.
+    rp = figures["rect_paired"]
+    assert rp["both"] + rp["only_predictions"] + rp["only_baseline"] + rp["neither"] == 4
+    assert rp["only_baseline"] == rp["neither"] == 0
+    assert rp["both"] == round(4 * figures["baseline_rect_accuracy"])
+    sp = figures["sgt_paired"]
+    assert sum(sp[k] for k in ("both", "only_predictions", "only_baseline", "neither")) == 4
+    assert sp["both"] + sp["only_predictions"] == round(4 * figures["sgt_accuracy"])
     assert sorted(p.name for p in (tmp_path / "show").iterdir()) == sorted(f"{n}.png" for n in data.names())
 
     shifted = peer_file(data, tmp_path / "shifted.txt", shift=40.0)

@@ -136,4 +136,7 @@ def test_crossval_two_folds_reports_mean_and_std(tiny_dataset, tmp_path):
     assert sum(f["images"] for f in result["folds"]) == 3  # every image held out exactly once
     assert result["summary"]["rect_accuracy"]["folds"] == 2
     assert result["summary"]["baseline_rect_accuracy"]["mean"] is not None
+    pooled = result["summary"]["rect_paired"]
+    assert sum(pooled[k] for k in ("both", "only_predictions", "only_baseline", "neither")) == 3
+    assert pooled["only_baseline"] == sum(f["rect_paired"]["only_baseline"] for f in result["folds"])
     assert (out / "fold-1" / "checkpoint.pt").is_file() and (out / "crossval.json").is_file()

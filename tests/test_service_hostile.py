@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -197,3 +198,21 @@ def test_a_full_trial_queue_is_a_503_with_a_reason_never_a_500(root, scene, tmp_
         assert all("busy" in d for code, d in zip(codes, details, strict=True) if code == 503)
         r = c.post("/api/v1/trials", json={"scene": scene, "grasps": [GOOD]})
         assert r.status_code == 200  # and the queue drains
+
+
+def test_a_damaged_label_file_refuses_an_upload_without_showing_the_servers_paths(root, scene, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    damaged = JacquardDataset(data).scene(scene)
+    damaged.path("grasps").write_text("1;2;not a number;4;5\n")  # its labels, private on this server
+    (tmp_path / "tokens").write_text(f"{TOKEN}\n")
+    settings = ServiceSettings(dataset=data, db=tmp_path / "jobs.sqlite", token_file=tmp_path / "tokens",
+                               hide_labels=True, limits=LIMITS)
+    with TestClient(create_app(settings), headers={"Authorization": f"Bearer {TOKEN}"}) as c:
+        r = c.post("/api/v1/submissions", files={"file": ("p.txt", f"{scene}\n47;47;0;15;3\n")},
+                   data={"resolution": "96"})
+        assert r.status_code == 422
+        detail = r.json()["detail"]
+        assert scene in detail and "cannot be read" in detail
+        assert str(tmp_path) not in detail and "grasps.txt" not in detail
+        assert c.get("/api/v1/health").status_code == 200

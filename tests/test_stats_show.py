@@ -9,8 +9,8 @@ from PIL import Image
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import Grasp
 from jacquard.stats import dataset_stats, grasp_spread, near_pairs, spread_figures
-from jacquard.yields import REAL_JACQUARD
 from jacquard.visualize import colorize, draw_grasps, grasp_colour, show
+from jacquard.yields import REAL_JACQUARD
 
 
 def _cli(*args):

@@ -179,6 +179,22 @@ def test_concurrent_writers_of_one_object_leave_one_complete_entry(made, tmp_pat
     assert again.mesh_vertices.tobytes() == obj.mesh_vertices.tobytes()
 
 
+def test_a_killed_writers_temporary_entry_is_removed_by_the_next_run_only_once_stale(made, tmp_path):
+    root = tmp_path / "data"
+    shutil.copytree(made["root"], root)
+    store = root / STORE_DIR
+    stale, fresh = store / ".abc.old.tmp", store / ".abc.new.tmp"
+    for folder in (stale, fresh):
+        folder.mkdir()
+        (folder / "mesh.npz").write_bytes(b"half written")
+    os.utime(stale, (0, 0))  # untouched for decades: its writer is long dead
+    entries = sorted(p.name for p in store.iterdir() if not p.name.startswith("."))
+    generate_cli(made["meshes"], root, made["cache"], scenes=2)  # resumes: nothing to redo
+    assert not stale.exists()
+    assert fresh.is_dir()  # could be a concurrent shard's entry being written
+    assert sorted(p.name for p in store.iterdir() if not p.name.startswith(".")) == entries
+
+
 def v1_record(info: dict) -> dict:
     """A scene record as version 1 wrote it: no object store entry."""
     obj = {k: v for k, v in info["object"].items() if k != "store"}

@@ -64,70 +64,9 @@ def stats(
     if as_json:
         typer.echo(json.dumps(s, indent=2))
         return
-    summary = Table(title=f"Jacquard dataset {s['root']}", show_header=False)
-    for key in ("objects", "scenes", "grasps", "positions", "positions_per_scene_median",
-                "near_pairs_per_position", "variants_per_position_mean", "perfect_depth_range_m", "stereo_depth_range_m",
-                "stereo_invalid_fraction_mean", "stereo_invalid_fraction_median"):
-        v = s[key]
-        if isinstance(v, float):
-            v = f"{v:.4g}"
-        elif isinstance(v, list):
-            v = " – ".join(f"{x:.4f}" for x in v)
-        if key == "near_pairs_per_position" and v is not None:
-            v = f"{v} (real Jacquard {s['reference']['near_pairs_per_position']:g})"
-        summary.add_row(key.replace("_", " "), "n/a" if v is None else str(v))
-    console.print(summary)
-    for key, title, unit in (("jaw_size_histogram_cm", "jaw sizes", "grasps"),
-                             ("opening_histogram_px", "openings (px)", "positions"),
-                             ("opening_histogram_cm", "openings (cm, at the centre's depth)", "positions")):
-        t = Table(title=title)
-        t.add_column("bin")
-        t.add_column(unit, justify="right")
-        for k, v in s[key].items():
-            t.add_row(k, str(v))
-        console.print(t)
-    print_size_and_yield(s)
-    if s["manifest"]:
-        m = s["manifest"]
-        t = Table(title="generation (manifest.jsonl)")
-        t.add_column("scenes by status")
-        t.add_column("mean seconds per scene by stage")
-        t.add_row(", ".join(f"{k}: {v}" for k, v in m["scenes_by_status"].items()),
-                  ", ".join(f"{k}: {v:.2f}" for k, v in m["seconds_per_scene_mean"].items()))
-        console.print(t)
-        for err in m["errors"]:
-            console.print(f"  failed: {err}", highlight=False)
+    from jacquard.progress import print_dataset_stats
 
-
-def print_size_and_yield(s: dict) -> None:
-    """Object sizes and, for our datasets, the yield, each beside real Jacquard's."""
-    from jacquard.progress import print_yield
-
-    sizes, ref = s["object_size_cm"], s["reference"]
-    if sizes:
-        t = Table(title="object size (cm at the object's depth; median over each object's scenes)")
-        t.add_column("side")
-        t.add_column("this dataset: min, deciles, max", overflow="fold")
-        t.add_column("real Jacquard samples (sorted)", overflow="fold")
-        for side in ("long", "short"):
-            ours = " ".join(f"{v:.1f}" for v in sizes[f"{side}_side_deciles"].values())
-            t.add_row(side, ours, " ".join(f"{v:g}" for v in ref[f"object_{side}_side_cm"]))
-        console.print(t)
-    spread_now, spread_real = s["grasp_spread"], ref["grasp_spread"]
-    if spread_now:
-        t = Table(title="grasp centres along the object's long axis (medians over scenes)")
-        for col in ("scenes", "count", "5–95% range / length", "RMS / object's RMS",
-                    "elongated: grasps span < ½ the length"):
-            t.add_column(col)
-        for kind in ("all", "elongated"):
-            for who, f in (("this dataset", spread_now[kind]), ("real Jacquard samples", spread_real[kind])):
-                if f["scenes"]:
-                    short = f"{f['short_span']}" if "short_span" in f else "-"
-                    t.add_row(f"{kind}, {who}", str(f["scenes"]), f"{f['range_share_median']:.2f}",
-                              f"{f['rms_ratio_median']:.2f}", short)
-        console.print(t)
-    if s["yield"]:
-        print_yield(console, s["yield"])
+    print_dataset_stats(console, s)
 
 
 @app.command()

@@ -151,13 +151,16 @@ def print_training_summary(console: Console, out: Path, result) -> None:
 def print_evaluation(console: Console, err_console: Console, title: str, figures: dict) -> None:
     """Accuracy of the predictions beside the mask baseline's, by each metric computed."""
     t = Table(title=title)
-    for name in ("metric", "predictions", "mask baseline", "images"):
+    paired_column = "only predictions / only baseline right"
+    for name in ("metric", "predictions", "mask baseline", "images", paired_column):
         t.add_column(name, justify="left" if name == "metric" else "right")
     t.add_row("rectangle (IoU > 25%, angle < 30°)", percent(figures["rect_accuracy"]),
-              percent(figures["baseline_rect_accuracy"]), str(figures["images"]))
+              percent(figures["baseline_rect_accuracy"]), str(figures["images"]),
+              _paired(figures.get("rect_paired")))
     if figures["sgt_accuracy"] is not None or figures["sgt_trials"] is not None:
         t.add_row("SGT (simulated grasp trials)", percent(figures["sgt_accuracy"]),
-                  percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]))
+                  percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]),
+                  _paired(figures.get("sgt_paired")))
     console.print(t)
     if figures["sgt_unjudged"]:
         err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
@@ -166,6 +169,11 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
         names = figures["unknown_scenes"]
         err_console.print(f"[bold yellow]warning:[/] {len(names)} predicted scenes are not in the dataset "
                           f"(left out): {', '.join(names[:5])}", highlight=False, soft_wrap=True)
+
+
+def _paired(p: dict | None) -> str:
+    """``only predictions / only baseline (sign test p)``, e.g. ``12 / 3 (p 0.035)``."""
+    return "n/a" if p is None else f"{p['only_predictions']} / {p['only_baseline']} (p {p['p_value']:.2g})"
 
 
 def print_crossval(console: Console, title: str, result) -> None:
@@ -184,3 +192,76 @@ def print_crossval(console: Console, title: str, result) -> None:
 
     t.add_row("mean ± std", *(mean_std(k) for k in keys), "")
     console.print(t)
+    for metric, key in (("rectangle", "rect_paired"), ("SGT", "sgt_paired")):
+        if result.summary.get(key):
+            console.print(f"{metric}, all folds' images: only predictions / only baseline right "
+                          f"{_paired(result.summary[key])}", highlight=False)
+
+
+def print_dataset_stats(console: Console, s: dict) -> None:
+    """``jacquard stats``'s tables: counts, histograms, sizes, grasp spread and yield, each figure the
+    real samples also have shown beside theirs."""
+    ref = s["reference"]
+    summary = Table(title=f"Jacquard dataset {s['root']}", show_header=False)
+    for key in ("objects", "scenes", "grasps", "positions", "positions_per_scene_median",
+                "near_pairs_per_position", "variants_per_position_mean", "perfect_depth_range_m",
+                "stereo_depth_range_m", "stereo_invalid_fraction_mean", "stereo_invalid_fraction_median"):
+        v = s[key]
+        if isinstance(v, float):
+            v = f"{v:.4g}"
+        elif isinstance(v, list):
+            v = " – ".join(f"{x:.4f}" for x in v)
+        real = ref.get(key)
+        if v is not None and isinstance(real, int | float):
+            v = f"{v} (real Jacquard {real:g})"
+        summary.add_row(key.replace("_", " "), "n/a" if v is None else str(v))
+    console.print(summary)
+    for key, title, unit in (("jaw_size_histogram_cm", "jaw sizes", "grasps"),
+                             ("opening_histogram_px", "openings (px)", "positions"),
+                             ("opening_histogram_cm", "openings (cm, at the centre's depth)", "positions")):
+        t = Table(title=title)
+        t.add_column("bin")
+        t.add_column(unit, justify="right")
+        for k, v in s[key].items():
+            t.add_row(k, str(v))
+        console.print(t)
+    print_size_and_yield(console, s)
+    if s["manifest"]:
+        m = s["manifest"]
+        t = Table(title="generation (manifest.jsonl)")
+        t.add_column("scenes by status")
+        t.add_column("mean seconds per scene by stage")
+        t.add_row(", ".join(f"{k}: {v}" for k, v in m["scenes_by_status"].items()),
+                  ", ".join(f"{k}: {v:.2f}" for k, v in m["seconds_per_scene_mean"].items()))
+        console.print(t)
+        for err in m["errors"]:
+            console.print(f"  failed: {err}", highlight=False)
+
+
+def print_size_and_yield(console: Console, s: dict) -> None:
+    """Object sizes and, for our datasets, the yield, each beside real Jacquard's."""
+    sizes, ref = s["object_size_cm"], s["reference"]
+    if sizes:
+        t = Table(title="object size (cm at the object's depth; median over each object's scenes)")
+        t.add_column("side")
+        t.add_column("this dataset: min, deciles, max", overflow="fold")
+        t.add_column("real Jacquard samples (sorted)", overflow="fold")
+        for side in ("long", "short"):
+            ours = " ".join(f"{v:.1f}" for v in sizes[f"{side}_side_deciles"].values())
+            t.add_row(side, ours, " ".join(f"{v:g}" for v in ref[f"object_{side}_side_cm"]))
+        console.print(t)
+    spread_now, spread_real = s["grasp_spread"], ref["grasp_spread"]
+    if spread_now:
+        t = Table(title="grasp centres along the object's long axis (medians over scenes)")
+        for col in ("scenes", "count", "5–95% range / length", "RMS / object's RMS",
+                    "elongated: grasps span < ½ the length"):
+            t.add_column(col)
+        for kind in ("all", "elongated"):
+            for who, f in (("this dataset", spread_now[kind]), ("real Jacquard samples", spread_real[kind])):
+                if f["scenes"]:
+                    short = f"{f['short_span']}" if "short_span" in f else "-"
+                    t.add_row(f"{kind}, {who}", str(f["scenes"]), f"{f['range_share_median']:.2f}",
+                              f"{f['rms_ratio_median']:.2f}", short)
+        console.print(t)
+    if s["yield"]:
+        print_yield(console, s["yield"])

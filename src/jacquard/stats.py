@@ -20,7 +20,8 @@ NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
 OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
 OPENING_BINS_CM = (0, 2, 4, 6, 8, 10, 12, 15, 20, np.inf)
 ELONGATED_ASPECT = 2.5  # the mask's long / short RMS extent from which an object counts as elongated
-NEAR_PAIR_PX, NEAR_PAIR_DEG = 20.0, 15.0  # at 1024 px: how close two positions of a scene count as a near pair
+# At 1024 px: how close two positions of a scene count as a near pair.
+NEAR_PAIR_PX, NEAR_PAIR_DEG = 20.0, 15.0
 SHORT_SPAN_SHARE = 0.5  # an elongated scene whose grasps span less of its length is labelled in one place
 
 
@@ -104,7 +105,8 @@ def spread_figures(per_scene: list[dict]) -> dict | None:
 
     elongated = [r for r in found if r[0] >= ELONGATED_ASPECT]
     return {"all": medians(found),
-            "elongated": {**medians(elongated), "short_span": sum(r[1] < SHORT_SPAN_SHARE for r in elongated)}}
+            "elongated": {**medians(elongated),
+                          "short_span": sum(r[1] < SHORT_SPAN_SHARE for r in elongated)}}
 
 
 def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:

@@ -29,6 +29,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -185,6 +186,28 @@ def copy_object(source_root: str | Path, stored: StoredObject, root: str | Path)
     if Path(source_root).resolve() != Path(root).resolve():
         _write_entry(Path(root) / STORE_DIR, stored.hash, read_entry(source_root, stored))
     return stored
+
+
+STALE_ENTRY_S = 3600.0  # an entry is written in seconds: an older temporary one is a killed writer's
+
+
+def remove_stale_entries(root: str | Path, older_than_s: float = STALE_ENTRY_S) -> int:
+    """Delete the hidden temporary entry folders killed writers left in the dataset's store; the
+    number removed. Only those untouched for ``older_than_s``: a concurrent run (another shard) may
+    be writing a fresh one."""
+    store = Path(root) / STORE_DIR
+    if not store.is_dir():
+        return 0
+    now, removed = time.time(), 0
+    for tmp in store.glob(".*.tmp"):
+        try:
+            if now - tmp.stat().st_mtime < older_than_s:
+                continue
+        except FileNotFoundError:  # its writer finished meanwhile
+            continue
+        shutil.rmtree(tmp, ignore_errors=True)
+        removed += 1
+    return removed
 
 
 def _write_entry(store: Path, digest: str, files: dict[str, bytes]) -> None:

@@ -8,7 +8,10 @@ they are evaluated here the same way, in the images' own pixels:
 * **SGT accuracy** (datasets with scene files only): the share of top-1 rectangles that lift the object
   in the scene's own simulation (:func:`jacquard.sgt.evaluate_sgt`); scenes that cannot be judged are
   reported apart (``sgt_unjudged``), never counted as failures;
-* the **mask baseline** (:mod:`jacquard.learn.baseline`) by both metrics on the same images.
+* the **mask baseline** (:mod:`jacquard.learn.baseline`) by both metrics on the same images;
+* the **paired comparison** with it, image by image (:func:`paired`): on how many images only the
+  predictions or only the baseline are right, and the exact two-sided sign test on those, so that
+  "above the baseline" comes with how likely chance alone would give the difference.
 
 A prediction on a scene the dataset does not have is listed in ``unknown_scenes`` and left out of
 every accuracy. Only numpy here: torch is not needed to evaluate a file.
@@ -115,6 +118,42 @@ def _rate(flags: Sequence[bool]) -> float | None:
     return sum(flags) / len(flags) if flags else None
 
 
+def paired(ours: Sequence[bool], baseline: Sequence[bool]) -> dict:
+    """Image-by-image comparison of two methods right (True) or wrong on the same images.
+
+    ``p_value``: the exact two-sided sign (McNemar) test on the images where exactly one is right,
+    under the hypothesis that each is as likely to be the one; 1.0 when there are none.
+    """
+    if len(ours) != len(baseline):
+        raise ValueError(f"paired needs one flag of each per image, got {len(ours)} and {len(baseline)}")
+    pairs = list(zip(ours, baseline, strict=True))
+    only_ours = sum(a and not b for a, b in pairs)
+    only_baseline = sum(b and not a for a, b in pairs)
+    return {"both": sum(a and b for a, b in pairs), "only_predictions": only_ours,
+            "only_baseline": only_baseline, "neither": sum(not a and not b for a, b in pairs),
+            "p_value": sign_test(only_ours, only_baseline)}
+
+
+PAIRED_COUNTS = ("both", "only_predictions", "only_baseline", "neither")
+
+
+def pooled(per_part: Sequence[dict | None]) -> dict | None:
+    """:func:`paired` figures of several disjoint image sets (e.g. folds) as one."""
+    parts = [p for p in per_part if p is not None]
+    if not parts:
+        return None
+    out = {k: sum(p[k] for p in parts) for k in PAIRED_COUNTS}
+    return {**out, "p_value": sign_test(out["only_predictions"], out["only_baseline"])}
+
+
+def sign_test(a: int, b: int) -> float:
+    """Exact two-sided sign test p-value of ``a`` against ``b`` discordant pairs (1.0 for none)."""
+    n, k = a + b, min(a, b)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
+
+
 @dataclass
 class Evaluation:
     """The figures of one evaluation; accuracies are None where not computed."""
@@ -151,6 +190,24 @@ class Evaluation:
         return self._success(self.sgt)
 
     @property
+    def rect_paired(self) -> dict | None:
+        """:func:`paired` on the images with a baseline (rectangle metric)."""
+        if self.metric == "sgt":
+            return None
+        both = [r for r in self.results if r.baseline_correct is not None]
+        return paired([r.correct for r in both], [bool(r.baseline_correct) for r in both]) if both else None
+
+    @property
+    def sgt_paired(self) -> dict | None:
+        """:func:`paired` on the scenes where SGT judged both the prediction and the baseline."""
+        if self.sgt is None or self.baseline_sgt is None:
+            return None
+        ours = {o.prediction.scene: o.success for o in self.sgt.outcomes if o.judged}
+        base = {o.prediction.scene: o.success for o in self.baseline_sgt.outcomes if o.judged}
+        scenes = [s for s in ours if s in base]
+        return paired([ours[s] for s in scenes], [base[s] for s in scenes]) if scenes else None
+
+    @property
     def baseline_sgt_accuracy(self) -> float | None:
         return self._success(self.baseline_sgt)
 
@@ -169,6 +226,8 @@ class Evaluation:
             "sgt_unjudged_scenes": dict(sorted(self.sgt.unjudged_scenes.items())) if self.sgt is not None
             else {},
             "unknown_scenes": sorted(self.unknown_scenes),
+            "rect_paired": self.rect_paired,
+            "sgt_paired": self.sgt_paired,
         }
         return out
 
@@ -196,9 +255,15 @@ def predictions_in_image_pixels(found: PredictionFile, data: EvalData,
     preds = top1(found.predictions)
     widths = {p.scene: data.truth(p.scene).size[1] for p in preds if p.scene in data}
     check_resolution(widths, resolution, found.resolution, str(found.path))
-    made_at = resolution or found.resolution
+    return in_image_pixels(preds, widths, resolution or found.resolution)
+
+
+def in_image_pixels(predictions: Sequence[Prediction], widths: dict[str, int],
+                    made_at: int | None) -> list[Prediction]:
+    """Predictions made on ``made_at``-px images, in each image's own pixels (``widths``: scene →
+    width; scenes without one, or ``made_at`` None, are left as they are)."""
     out = []
-    for p in preds:
+    for p in predictions:
         factor = widths[p.scene] / made_at if made_at and p.scene in widths else 1.0
         out.append(Prediction(p.scene, p.grasp.resized(factor) if factor != 1.0 else p.grasp, p.index))
     return out

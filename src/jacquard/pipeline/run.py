@@ -31,6 +31,7 @@ from jacquard.pipeline.failures import BUG, CRASHED, TIMEOUT, RunStopped, skip_o
 from jacquard.pipeline.jobs import SceneJob, parse_shard, plan_jobs
 from jacquard.pipeline.manifest import ManifestWriter, read_manifest
 from jacquard.pipeline.outcome import GenerateSummary, SceneOutcome, outcome_from_scene_json
+from jacquard.store import remove_stale_entries
 
 LABEL_FILES = ("perfect_depth", "mask", "scene", "grasps")
 RENDER_FILES = ("rgb", "stereo_depth")
@@ -80,6 +81,7 @@ def generate_dataset(
     refs = resolve_objects(spec, seed=config.seed)
     jobs = plan_jobs(refs, config.scenes_per_object, parse_shard(shard))
     claim_dataset(out, spec, config)  # refuses other settings before anything is written
+    remove_stale_entries(out)
     records = read_manifest(out)
     todo: list[SceneJob] = []
     outcomes: list[SceneOutcome] = []

@@ -11,18 +11,20 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 from jacquard.errors import DataError, JacquardError
-from jacquard.learn.evaluate import top1
+from jacquard.learn.evaluate import in_image_pixels, top1
 from jacquard.metrics import TruthSet, is_correct
 from jacquard.predictions import PARSERS, Prediction, PredictionFile, detect_format, parse_prediction_text
 from jacquard.service.dataset import ServiceDataset
 from jacquard.service.trials import scene_record
 from jacquard.sgt import check_resolution
 
+T = TypeVar("T")
 FORMATS = tuple(PARSERS)
 COORDINATE_LIMIT = 100_000.0  # px: anything beyond is no image's pixel
 ANGLE_LIMIT = 360.0  # degrees
@@ -102,6 +104,16 @@ def image_width(data: ServiceDataset, name: str) -> int:
         return int(scene.perfect_depth.shape[1])
 
 
+def _server_read(upload: str, scene: str, read: Callable[[], T]) -> T:
+    """``read()`` of a scene's files on this server; a damaged one refuses the upload naming the
+    scene, never the server's path (which hidden labels keep private)."""
+    try:
+        return read()
+    except DataError:
+        raise DataError(upload, f"scene {scene}'s files cannot be read on this server, so the "
+                                "predictions cannot be scored") from None
+
+
 def read_upload(data: ServiceDataset, content: bytes, filename: str | None, fmt: str | None,
                 resolution: int | None, max_predictions: int) -> Upload:
     """An uploaded prediction file, checked, with its rectangle accuracy (DataError when refused)."""
@@ -113,18 +125,16 @@ def read_upload(data: ServiceDataset, content: bytes, filename: str | None, fmt:
         scenes = sorted({p.scene for p in predictions})
         raise DataError(name, f"none of the {len(scenes)} predicted scenes is in this dataset "
                               f"(first: {scenes[0]})")
-    widths = {p.scene: image_width(data, p.scene) for p in known}
+    widths = {p.scene: _server_read(name, p.scene, lambda s=p.scene: image_width(data, s)) for p in known}
     assumed = found.resolution
     try:
         check_resolution(widths, resolution, assumed, name)
     except DataError as e:
         raise DataError(name, e.reason.replace("--resolution-of-predictions PX", "the form field "
                                                "resolution=PX")) from None
-    made_at = resolution or assumed
     correct = {}
-    for p in known:
-        factor = widths[p.scene] / made_at if made_at else 1.0
-        grasp = p.grasp.resized(factor) if factor != 1.0 else p.grasp
-        correct[p.scene] = is_correct(grasp, TruthSet(data.get(p.scene).scene.grasps))
+    for p in in_image_pixels(known, widths, resolution or assumed):
+        truths = _server_read(name, p.scene, lambda s=p.scene: TruthSet(data.get(s).scene.grasps))
+        correct[p.scene] = is_correct(p.grasp, truths)
     accuracy = sum(correct.values()) / len(correct)
     return Upload(name, fmt, resolution, predictions, accuracy, correct)
