@@ -14,15 +14,23 @@ and sun, no denoising) is timed last, as a yardstick of how fast the machine is 
 ``--quality`` also renders each scene at the first resolution with 32 samples
 (``--reference-samples``) and OIDN HIGH and prints the default's error against it (RMS and 99th
 percentile, in 8-bit levels), so "looks clean" has a number beside the picture.
+
+``--sweep [SETTING ...]`` instead compares RGB settings on the same scenes at the first resolution:
+each ``SAMPLES:QUALITY:PREFILTER:BOUNCES`` (e.g. ``8:FAST:FAST:4``; OIDN quality and prefilter, light
+path bounces) gets its CPU and wall seconds per scene and its error against the reference (RMS, 99th
+percentile and the share of pixels off by more than 8 levels), beside the default's; ``--panel PNG``
+writes one scene's crops side by side (reference, each setting) for the eye.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,18 +46,21 @@ from jacquard.render.blender import BlenderRenderer
 from jacquard.render.rig import dot_pattern
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
+from jacquard.store import put_object
 
 
 def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedObject]]:
     """One settled scene (k = 0) per object of ``spec``, as ``jacquard generate`` would record it."""
     config = GenerateConfig(seed=seed)
+    store = Path(tempfile.mkdtemp(prefix="jacquard-bench-render-"))  # the records' object store
     out = []
     for ref in resolve_objects(spec, seed=seed):
         obj = prepare_scene_object(ref, config)
         result = settle_scene(obj, 0, config)[1]
         if not result.settled:
             continue
-        out.append((scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed}), obj))
+        out.append((scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed},
+                                 put_object(store, obj)), obj))
     return out
 
 
@@ -93,6 +104,84 @@ def rgb_error(image: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(np.mean(diff**2))), float(np.percentile(diff, 99))
 
 
+SWEEP = ("1:FAST:FAST:4", "2:FAST:FAST:4", "4:FAST:FAST:4", "8:FAST:FAST:4", "16:FAST:FAST:4",
+         "2:HIGH:ACCURATE:4", "2:FAST:NONE:4", "2:FAST:FAST:2", "2:FAST:FAST:8")
+
+
+def parse_setting(text: str) -> RenderConfig:
+    samples, quality, prefilter, bounces = text.split(":")
+    return RenderConfig(samples=int(samples), denoise_quality=quality, denoise_prefilter=prefilter,
+                        max_bounces=int(bounces))
+
+
+def setting_label(c: RenderConfig) -> str:
+    return f"{c.samples} spp, OIDN {c.denoise_quality}/{c.denoise_prefilter}, {c.max_bounces} bounces"
+
+
+def crop_around(image: np.ndarray, mask: np.ndarray, size: int) -> np.ndarray:
+    """A ``size``-px square of ``image`` centred on the mask's centroid (clipped to the image)."""
+    if mask.any():
+        ys, xs = np.nonzero(mask)
+        cy, cx = int(ys.mean()), int(xs.mean())
+    else:
+        cy, cx = image.shape[0] // 2, image.shape[1] // 2
+    y0 = int(np.clip(cy - size // 2, 0, image.shape[0] - size))
+    x0 = int(np.clip(cx - size // 2, 0, image.shape[1] - size))
+    return image[y0:y0 + size, x0:x0 + size]
+
+
+def sweep(scenes: list, settings: list[RenderConfig], res: int, reference_samples: int, threads: int,
+          panel: str | None, panel_index: int) -> None:
+    """Speed and error of each RGB setting on the same scenes (see the module docstring)."""
+    ref_config = RenderConfig(samples=reference_samples, denoise_quality="HIGH", denoise_prefilter="ACCURATE",
+                              max_bounces=8, threads=threads)
+    references, masks = [], []
+    with BlenderRenderer(ref_config) as renderer:
+        for record, obj in scenes:
+            result = renderer.render(record, obj, res)
+            references.append(result.rgb)
+            masks.append(result.mask)
+    default = RenderConfig()
+    rows, crops = [], []
+    for config in settings:
+        with BlenderRenderer(config.model_copy(update={"threads": threads})) as renderer:
+            renderer.render(*scenes[0], res)  # warm-up
+            times, errors = [], []
+            for i, (record, obj) in enumerate(scenes):
+                wall, cpu, result = timed(renderer.render, record, obj, res)
+                times.append((wall, cpu))
+                diff = np.abs(result.rgb.astype(np.float64) - references[i].astype(np.float64))
+                errors.append((float(np.sqrt(np.mean(diff**2))), float(np.percentile(diff, 99)),
+                               float(np.mean(diff.max(axis=-1) > 8))))
+                if i == panel_index:
+                    crops.append((setting_label(config), crop_around(result.rgb, masks[i], res // 3)))
+        rows.append((config, np.mean([t[1] for t in times]), np.mean([t[0] for t in times]),
+                     *np.mean(errors, axis=0)))
+    print(f"\nRGB settings at {res}², {len(scenes)} scenes; error against {reference_samples} spp + OIDN "
+          f"HIGH/ACCURATE, 8 bounces (8-bit levels)")
+    print(f"  {'setting':44s} {'CPU s':>7s} {'wall s':>7s} {'RMS':>6s} {'p99':>6s} {'> 8 levels':>10s}")
+    base = next((r for r in rows if r[0].model_dump() == default.model_dump()), None)
+    for config, cpu, wall, rms, p99, off in rows:
+        mark = "  (default)" if config.model_dump() == default.model_dump() else ""
+        ratio = f"  ×{cpu / base[1]:.2f} CPU" if base is not None else ""
+        print(f"  {setting_label(config):44s} {cpu:7.2f} {wall:7.2f} {rms:6.2f} {p99:6.1f} {off:10.2%}"
+              f"{ratio}{mark}")
+    if panel:
+        size = res // 3
+        reference = crop_around(references[panel_index], masks[panel_index], size)
+        tiles = [("reference", reference), *crops]
+        sheet = np.full((size + 24, len(tiles) * (size + 4), 3), 255, np.uint8)
+        from PIL import ImageDraw
+
+        image = Image.fromarray(sheet)
+        draw = ImageDraw.Draw(image)
+        for k, (label, tile) in enumerate(tiles):
+            image.paste(Image.fromarray(tile), (k * (size + 4), 24))
+            draw.text((k * (size + 4) + 3, 5), label.replace(", OIDN", "\nOIDN")[:40], fill=(0, 0, 0))
+        image.save(panel)
+        print(f"panel of {scenes[panel_index][0].name}: {panel}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--objects", default="builtin:10")
@@ -107,9 +196,17 @@ def main() -> None:
     ap.add_argument("--save", help="write one scene's RGB at the first resolution here (PNG)")
     ap.add_argument("--save-ir", help="write that scene's left IR image here (PNG)")
     ap.add_argument("--save-index", type=int, default=0, help="which scene --save and --save-ir show")
+    ap.add_argument("--sweep", nargs="*", metavar="SETTING", help="compare RGB settings instead "
+                    f"(SAMPLES:QUALITY:PREFILTER:BOUNCES; none given: {' '.join(SWEEP)})")
+    ap.add_argument("--panel", help="--sweep: write one scene's crops side by side here (PNG)")
     args = ap.parse_args()
 
     scenes = make_records(args.objects)
+    if args.sweep is not None:
+        settings = [parse_setting(s) for s in (args.sweep or SWEEP)]
+        sweep(scenes, settings, args.resolutions[0], args.reference_samples, args.threads, args.panel,
+              args.save_index)
+        return
     stereo = StereoConfig(samples=args.ir_samples)
     pattern = dot_pattern(stereo, 0)
     wall, _, renderer = timed(BlenderRenderer, RenderConfig(threads=args.threads))

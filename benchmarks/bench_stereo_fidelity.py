@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -40,6 +41,7 @@ from jacquard.raycast import MeshRaycaster
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
 from jacquard.seeds import derive_seed
+from jacquard.store import put_object
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"
 FIGURES = ("invalid_image_%", "invalid_image_no_left_band_%", "invalid_per_object_px_%",
@@ -87,6 +89,7 @@ def built_scenes(spec: str, per_object: int, resolution: int, seed: int) -> Iter
     """Settled scenes as ``jacquard generate`` makes them, without annotation."""
     config = GenerateConfig(seed=seed, resolution=resolution)
     camera = jacquard_camera(resolution)
+    store = Path(tempfile.mkdtemp(prefix="jacquard-bench-stereo-"))  # the records' object store
     for ref in resolve_objects(spec, seed=seed):
         obj = prepare_scene_object(ref, config)
         raycaster = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
@@ -96,7 +99,7 @@ def built_scenes(spec: str, per_object: int, resolution: int, seed: int) -> Iter
                 print(f"  skipped {scene_name(k, obj.name)}: did not settle ({result.reason})")
                 continue
             seeds = {"global": seed, "settle": settle_seed}
-            record = scene_record(obj, k, result.pose, camera, config, seeds)
+            record = scene_record(obj, k, result.pose, camera, config, seeds, put_object(store, obj))
             yield _with_truth(record, obj, raycaster)
 
 
