@@ -105,6 +105,18 @@ def test_segfaulting_worker_costs_one_scene_and_resume_retries_it_once(reference
     assert scene_files(out) == scene_files(reference)
 
 
+def test_with_one_worker_too_a_segfault_costs_only_its_scene(reference, tmp_path):
+    out = tmp_path / "crash-one"
+    victim = f"1_{BOX}"
+    r = run_with_faults(out, segfault=victim, workers=1)
+    assert r.returncode == 2, r.stdout + r.stderr
+    records = read_manifest(out)
+    assert set(records) == set(read_manifest(reference))
+    assert records[victim]["status"] == "crashed" and "killed by SIGSEGV" in records[victim]["error"]
+    expected = {k: v for k, v in scene_files(reference).items() if not Path(k).name.startswith(victim)}
+    assert scene_files(out) == expected
+
+
 @pytest.mark.slow
 def test_worker_stopped_by_sigterm_is_not_a_crash(reference, tmp_path):
     out = tmp_path / "term"

@@ -126,7 +126,7 @@ def generate(
         with generation_progress(console) as (on_plan, on_scene):
             summary = run(objects, out, config, on_scene, workers=workers or default_workers(),
                           executor=executor, ray_address=ray_address, shard=shard, retry_failed=retry_failed,
-                          on_plan=on_plan)
+                          on_plan=on_plan, isolated=True)
     except RunStopped as stop:
         print_generation_summary(console, stop.summary, out)
         print_run_stopped(err_console, stop)

@@ -6,7 +6,8 @@ finish (in any order); outputs depend only on the job, never on where or when it
 The local pool and Ray give each worker one job at a time, so the parent always knows which scene a
 worker is running: a worker that dies (a signal, a segfault, the out-of-memory killer) costs that
 scene alone, recorded as ``crashed`` with how it died, and a fresh worker takes its place
-(:mod:`jacquard.pipeline.failures`). In this process (one worker) a native crash ends the run.
+(:mod:`jacquard.pipeline.failures`). One worker runs in this process unless ``isolated`` (the CLI
+always is): there a native crash ends the run.
 """
 
 from __future__ import annotations
@@ -194,11 +195,12 @@ class _RayWorker:
 
 
 def run_jobs(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig, *, executor: str = "local",
-             workers: int = 1, ray_address: str | None = None) -> Iterator[SceneOutcome]:
+             workers: int = 1, ray_address: str | None = None, isolated: bool = False
+             ) -> Iterator[SceneOutcome]:
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, not {executor!r}")
     if executor == "ray":
         return run_ray(jobs, out, config, workers, ray_address)
-    if workers <= 1:
+    if workers <= 1 and not isolated:
         return run_sequential(jobs, out, config)
-    return run_local(jobs, out, config, workers)
+    return run_local(jobs, out, config, max(1, workers))

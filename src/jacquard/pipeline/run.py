@@ -12,7 +12,8 @@ labels kept (a ``render_only`` job). A ``timeout`` (a decomposition past its wal
 never final: every run retries it, and the manifest counts the runs that timed out (``timeouts``).
 A scene found on disk without a manifest record (the run was killed between writing and recording)
 gets its record back from its ``scene.json``. Temporary files of unfinished scenes (``atomic_path``
-leaves them hidden when killed mid-write) are deleted before those scenes are redone.
+leaves them hidden when killed mid-write) are deleted before those scenes are redone, and the object
+store's temporary entries once they are an hour old (:func:`jacquard.store.remove_stale_entries`).
 """
 
 from __future__ import annotations
@@ -73,8 +74,12 @@ def generate_dataset(
     shard: str | None = None,
     retry_failed: bool = False,
     on_plan: Callable[[int, int], None] | None = None,
+    isolated: bool = False,
 ) -> GenerateSummary:
-    """Generate (or finish) every scene of ``spec`` into ``out``; see the module docstring."""
+    """Generate (or finish) every scene of ``spec`` into ``out``; see the module docstring.
+
+    ``isolated``: one worker runs in a process of its own too (as the CLI does), so that a native
+    crash costs its scene, not the run; otherwise one worker runs in this process."""
     start = time.perf_counter()
     config = config or GenerateConfig()
     out = Path(out)
@@ -104,7 +109,8 @@ def generate_dataset(
         if on_plan:
             on_plan(len(jobs), len(todo))
         bug = record_outcomes(run_jobs(todo, out, config, executor=executor, workers=workers,
-                                       ray_address=ray_address), records, manifest, outcomes, progress)
+                                       ray_address=ray_address, isolated=isolated),
+                              records, manifest, outcomes, progress)
     write_card(out, spec, config)
     summary = GenerateSummary(outcomes, time.perf_counter() - start)
     if bug is not None:
