@@ -347,6 +347,22 @@ def test_the_meshs_own_look_is_rendered(scenes, tmp_path, kind: str, channel: in
     assert (mean[channel] > others + 30).all(), mean  # the mesh's green texture / red colours
 
 
+def test_each_object_in_turn_is_drawn_with_its_own_texture(scenes, tmp_path) -> None:
+    # One renderer, textured objects one after the other (as a worker renders them): Cycles'
+    # persistent data must never draw an object with the texture of the one before it.
+    colours = [(220, 30, 30), (30, 200, 40), (30, 40, 220), (230, 220, 30)] * 2
+    renderer = shared_renderer()
+    for i, colour in enumerate(colours):
+        path = _textured_box(tmp_path / f"box-{i}", color=colour)
+        record, obj = _file_scene(scenes[0][0], path)
+        record = dataclasses.replace(record, name=f"0_box-{i}")
+        obj = dataclasses.replace(obj, name=f"box-{i}", hull_hash=f"box-{i}")
+        out = renderer.render(record, obj, resolution=64, samples=1)
+        mean = out.rgb[_erode(out.mask)].astype(float).mean(axis=0)
+        strong = np.array(colour) > 128  # red, green, blue, yellow (red and green)
+        assert mean[strong].min() > mean[~strong].max() + 30, (i, colour, mean)
+
+
 def test_shapenet_visuals_land_in_the_prepared_frame(tmp_path) -> None:
     """Unit and up/front alignment are applied to the visual mesh as to the geometry."""
     models = tmp_path / "models-OBJ" / "models"

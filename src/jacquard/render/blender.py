@@ -503,7 +503,15 @@ class BlenderRenderer:
         self._object.matrix_world = _matrix(pose_matrix((record.pose.position, record.pose.quaternion)))
 
     def _load_object(self, visual: VisualMesh) -> None:
+        """The new object's mesh, materials and textures, in place of the old one's.
+
+        Cycles' persistent data knows an image by its datablock's address, and a new texture is
+        often allocated where an earlier object's was freed: it would be taken for that one and the
+        object drawn with an earlier object's texture. So the persistent data is dropped here (the
+        property's update frees it), once per object; the object's other scenes keep it."""
         bpy = self._bpy
+        self._scene.render.use_persistent_data = False
+        self._scene.render.use_persistent_data = True
         for old in self._object_materials:
             bpy.data.materials.remove(old)
         for old in self._object_images:
