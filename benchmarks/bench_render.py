@@ -170,14 +170,14 @@ def sweep(scenes: list, settings: list[RenderConfig], res: int, reference_sample
         size = res // 3
         reference = crop_around(references[panel_index], masks[panel_index], size)
         tiles = [("reference", reference), *crops]
-        sheet = np.full((size + 24, len(tiles) * (size + 4), 3), 255, np.uint8)
+        sheet = np.full((size + 30, len(tiles) * (size + 4), 3), 255, np.uint8)
         from PIL import ImageDraw
 
         image = Image.fromarray(sheet)
         draw = ImageDraw.Draw(image)
         for k, (label, tile) in enumerate(tiles):
-            image.paste(Image.fromarray(tile), (k * (size + 4), 24))
-            draw.text((k * (size + 4) + 3, 5), label.replace(", OIDN", "\nOIDN")[:40], fill=(0, 0, 0))
+            image.paste(Image.fromarray(tile), (k * (size + 4), 30))
+            draw.text((k * (size + 4) + 3, 3), label.replace(", OIDN", "\nOIDN"), fill=(0, 0, 0))
         image.save(panel)
         print(f"panel of {scenes[panel_index][0].name}: {panel}")
 

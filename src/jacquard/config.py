@@ -599,16 +599,17 @@ class StereoConfig(BaseModel):
 class RenderConfig(BaseModel):
     """How images are rendered (saved with the dataset: these settings change the pixels).
 
-    The defaults are the cheapest that still look clean at 1024² (compared against 64 spp by eye and
-    by error, ``benchmarks/bench_render.py --quality``): Cycles' cost here is almost all per sample
-    (about 1.5–5 CPU s per sample at 1024², by how much of the view the object fills), and OIDN at
-    2 spp is within about one 8-bit level of a 64 spp reference. Raise ``samples`` and
-    ``denoise_quality`` for hero images, not for training data.
+    The defaults are the cheapest that still look clean at 1024², measured on textured real meshes
+    against 32 spp + OIDN HIGH/ACCURATE with 8 bounces (``benchmarks/bench_render.py --sweep``,
+    docs/speed.md): 1 spp + OIDN FAST costs 3.0 CPU s per scene and is 1.19 levels RMS off the
+    reference (99th percentile 3.7); 2 spp 4.1 s, 1.12 RMS; 8 spp 11.4 s, 0.65 RMS. OIDN HIGH costs
+    ~15 s more for 0.2 levels, prefilter NONE is slower and worse, and 2 bounces save nothing.
+    Raise ``samples`` and ``denoise_quality`` for hero images, not for training data.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    samples: int = Field(2, ge=1, description="Cycles samples per RGB pixel (denoised)")
+    samples: int = Field(1, ge=1, description="Cycles samples per RGB pixel (denoised)")
     denoise: bool = Field(True, description="OpenImageDenoise on RGB (never on IR)")
     denoise_prefilter: Literal["NONE", "FAST", "ACCURATE"] = "FAST"
     denoise_quality: Literal["FAST", "BALANCED", "HIGH"] = Field(
