@@ -22,9 +22,10 @@ over the reference in the same run, simulated steps per trial, and
   are re-simulated by SGT under that same setting, bit for bit, so their self-consistency stays
   what ``bench_labels.py`` measures (100% so far).
 
-Built-in settings: ``reference`` (the trial before its phases were shortened: 10 cm approach in
-0.5 s, 0.5 s close, 0.6 s lift and move, 0.2 s hold), ``default`` (the scene's own settings) and the
-intermediate steps of ``SETTINGS``.
+Built-in settings (``SETTINGS``): ``reference`` (the trial as specified: 10 cm approach in 0.5 s,
+0.5 s close, 0.6 s lift and move, 0.2 s hold), ``default`` (the scene's own settings), shorter
+phases one by one and together, and engine settings (a 3 ms step, one contact per pair, a
+pyramidal cone, the early-stop check every 50 steps).
 """
 
 from __future__ import annotations
@@ -46,10 +47,23 @@ from jacquard.seeds import derive_seed
 from jacquard.service.trials import load_scene
 from jacquard.sim.trial import run_trials
 
+SHORT = {"approach_distance": 0.05, "approach_time": 0.25, "close_time": 0.3, "hold_time": 0.1}
 SETTINGS: dict[str, dict] = {
     "reference": {"trial": {"approach_distance": 0.10, "approach_time": 0.5, "close_time": 0.5,
                             "lift_time": 0.6, "move_time": 0.6, "hold_time": 0.2}},
     "default": {},
+    # shorter phases
+    "approach-5cm": {"trial": {"approach_distance": 0.05, "approach_time": 0.25}},
+    "approach-2cm": {"trial": {"approach_distance": 0.02, "approach_time": 0.1}},
+    "close-0.4s": {"trial": {"close_time": 0.4}},
+    "hold-0.1s": {"trial": {"hold_time": 0.1}},
+    "short": {"trial": SHORT},
+    "short+fast-lift": {"trial": {**SHORT, "lift_time": 0.45, "move_time": 0.45}},
+    # the engine
+    "step-3ms": {"physics": {"timestep": 0.003, "solref": [0.006, 1.0]}},
+    "no-multiccd": {"physics": {"multiccd": False}},
+    "pyramidal-cone": {"physics": {"cone": "pyramidal"}},
+    "check-every-50": {"trial": {"check_every": 50}},
 }
 
 
