@@ -83,6 +83,22 @@ def test_settings_that_do_not_change_output_resume(geometry_only: Path, tmp_path
     assert read_card(out)["settings_hash"] == card["settings_hash"]
 
 
+def test_more_scenes_per_object_adds_scenes_and_keeps_the_others(geometry_only: Path, tmp_path: Path) -> None:
+    out = copy_of(geometry_only, tmp_path)
+    first = {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name not in (CARD, MANIFEST)}
+    summary = generate(SPEC, out, tiny_config(scenes_per_object=2))
+    assert sorted((s.k, s.skipped) for s in summary.scenes) == [(0, True), (1, False)]
+    assert all(p.read_bytes() == data for p, data in first.items())  # scene 0 untouched
+    assert read_card(out)["config"]["scenes_per_object"] == 2
+    fresh = tmp_path / "fresh"
+    generate(SPEC, fresh, tiny_config(scenes_per_object=2))  # the same as made in one go
+    scene_1 = sorted(p.name for p in (out / "builtin-0000-box").glob("1_*"))
+    assert scene_1 and all((out / "builtin-0000-box" / n).read_bytes() ==
+                           (fresh / "builtin-0000-box" / n).read_bytes() for n in scene_1)
+    with pytest.raises(SettingsMismatch, match="scenes_per_object: 2 → 1"):  # fewer: refused
+        generate(SPEC, out, tiny_config())
+
+
 def test_shards_share_one_folder_and_one_card(tmp_path: Path) -> None:
     out = tmp_path / "d"
     config = tiny_config()

@@ -21,11 +21,13 @@ output), the hull cache folder (``objects.cache_dir``), and the decomposition's 
 (``time_limit_s``, ``coarse_time_limit_s``): a CoACD run past its limit writes nothing and is
 retried (status ``timeout``), so a limit decides only *when* an object is done, never its hulls.
 
-Comparing an existing dataset's settings with a run's (:func:`settings_differences`) allows exactly
-one change: ``render`` from ``None`` to settings, i.e. a geometry-only dataset generated again with
-rendering on. That run renders the RGB and stereo depth of the existing scenes (their labels stay)
-and the dataset becomes a rendered one. The reverse, and any other difference, is refused before
-any work (:class:`SettingsMismatch`, exit code 1 from the CLI). Shards of one run share the settings
+Comparing an existing dataset's settings with a run's (:func:`settings_differences`) allows two
+changes. ``render`` from ``None`` to settings: a geometry-only dataset generated again with rendering
+on renders the RGB and stereo depth of the existing scenes (their labels stay) and becomes a
+rendered one. ``scenes_per_object`` growing: scene ``k`` of an object depends only on the settings,
+the object and ``k``, so more scenes per object add scenes ``K..K'-1`` and leave the others as they
+are. The reverses (rendering off, fewer scenes), and any other difference, are refused before any
+work (:class:`SettingsMismatch`, exit code 1 from the CLI). Shards of one run share the settings
 (the shard is not one of them), so any number of them may write into one folder.
 """
 
@@ -107,9 +109,10 @@ _MISSING = object()
 
 
 def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> tuple[list[str], bool]:
-    """(refused differences as "name: old → new" lines, whether rendering is being switched on).
+    """(refused differences as "name: old → new" lines, whether the card is to be rewritten).
 
-    Rendering switched on (``render`` ``None`` → settings) is the one allowed change.
+    The allowed changes (see the module docstring): rendering switched on (``render`` ``None`` →
+    settings) and more scenes per object.
     """
     upgrade = old.get("render") is None and new.get("render") is not None
     if old.get("render") is not None and new.get("render") is None:
@@ -120,6 +123,10 @@ def settings_differences(old: dict[str, Any], new: dict[str, Any]) -> tuple[list
     if (old.get("render") is None) != (new.get("render") is None):
         compare_old.pop("render", None)
         compare_new.pop("render", None)
+    before, after = old.get("scenes_per_object"), new.get("scenes_per_object")
+    if isinstance(before, int) and isinstance(after, int) and after > before:
+        upgrade = True  # more scenes per object: the existing ones stay as they are
+        compare_new["scenes_per_object"] = before
     flat_old, flat_new = flatten(compare_old), flatten(compare_new)
     for name in sorted(set(flat_old) | set(flat_new)):
         a, b = flat_old.get(name, _MISSING), flat_new.get(name, _MISSING)
