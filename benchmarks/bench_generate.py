@@ -62,7 +62,7 @@ import numpy as np
 from bench_real_meshes import DEFAULT_SET, cpu_now
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig, merge_settings
 from jacquard.cpus import process_cpu_count, process_cpus
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.outcome import GenerateSummary
@@ -214,7 +214,7 @@ def main() -> None:
     if args.candidates:
         overrides["annotation"] = {"sampler": {"candidates": args.candidates}}
     config = GenerateConfig.load(None, overrides)
-    before = GenerateConfig.model_validate(merged(config.model_dump(), json.loads(args.before))) \
+    before = GenerateConfig.load(None, merge_settings(overrides, json.loads(args.before))) \
         if args.before else None
     decomposition = decomposition_cpu(args.objects, config)  # also warms the cache for every run
     if before is not None and before.objects != config.objects:
@@ -301,14 +301,6 @@ def main() -> None:
         print(f"projected from CPU seconds per scene, all stages ({cpu:.1f} s): "
               f"{JACQUARD_SCENES * cpu / 3600:,.0f} core-hours ({JACQUARD_SCENES * cpu / 3600 / 16:,.1f} h "
               f"on 16 cores)")
-
-
-def merged(base: dict, overrides: dict) -> dict:
-    """``base`` with ``overrides`` applied key by key, nested dicts merged."""
-    out = dict(base)
-    for k, v in overrides.items():
-        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) -> float:

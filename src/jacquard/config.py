@@ -664,7 +664,7 @@ class GenerateConfig(BaseModel):
                 raise DataError(path, "file is missing") from None
             except tomllib.TOMLDecodeError as e:
                 raise DataError(path, f"invalid TOML ({e})") from None
-        merged = _merge(data, overrides or {})
+        merged = merge_settings(data, overrides or {})
         try:
             return cls.model_validate(merged)
         except ValidationError as e:
@@ -674,12 +674,12 @@ class GenerateConfig(BaseModel):
             raise DataError(where, f"bad setting {loc}: {first['msg']}") from None
 
 
-def _merge(base: dict, overrides: dict) -> dict:
+def merge_settings(base: dict, overrides: dict) -> dict:
     """Deep-merge ``overrides`` into ``base``, skipping None values (options not given)."""
     out = dict(base)
     for key, value in overrides.items():
         if isinstance(value, dict):
-            sub = _merge(out.get(key, {}) if isinstance(out.get(key), dict) else {}, value)
+            sub = merge_settings(out.get(key, {}) if isinstance(out.get(key), dict) else {}, value)
             if sub:
                 out[key] = sub
         elif value is not None:

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
 
 from jacquard.errors import DataError, JacquardError
 from jacquard.learn.evaluate import in_image_pixels, top1
@@ -24,7 +24,6 @@ from jacquard.service.dataset import ServiceDataset
 from jacquard.service.trials import scene_record
 from jacquard.sgt import check_resolution
 
-T = TypeVar("T")
 FORMATS = tuple(PARSERS)
 COORDINATE_LIMIT = 100_000.0  # px: anything beyond is no image's pixel
 ANGLE_LIMIT = 360.0  # degrees
@@ -104,11 +103,12 @@ def image_width(data: ServiceDataset, name: str) -> int:
         return int(scene.perfect_depth.shape[1])
 
 
-def _server_read(upload: str, scene: str, read: Callable[[], T]) -> T:
-    """``read()`` of a scene's files on this server; a damaged one refuses the upload naming the
-    scene, never the server's path (which hidden labels keep private)."""
+@contextmanager
+def server_files(upload: str, scene: str) -> Iterator[None]:
+    """Reading a scene's files on this server: a damaged one refuses the upload naming the scene,
+    never the server's path (which hidden labels keep private)."""
     try:
-        return read()
+        yield
     except DataError:
         raise DataError(upload, f"scene {scene}'s files cannot be read on this server, so the "
                                 "predictions cannot be scored") from None
@@ -125,7 +125,10 @@ def read_upload(data: ServiceDataset, content: bytes, filename: str | None, fmt:
         scenes = sorted({p.scene for p in predictions})
         raise DataError(name, f"none of the {len(scenes)} predicted scenes is in this dataset "
                               f"(first: {scenes[0]})")
-    widths = {p.scene: _server_read(name, p.scene, lambda s=p.scene: image_width(data, s)) for p in known}
+    widths = {}
+    for p in known:
+        with server_files(name, p.scene):
+            widths[p.scene] = image_width(data, p.scene)
     assumed = found.resolution
     try:
         check_resolution(widths, resolution, assumed, name)
@@ -134,7 +137,8 @@ def read_upload(data: ServiceDataset, content: bytes, filename: str | None, fmt:
                                                "resolution=PX")) from None
     correct = {}
     for p in in_image_pixels(known, widths, resolution or assumed):
-        truths = _server_read(name, p.scene, lambda s=p.scene: TruthSet(data.get(s).scene.grasps))
+        with server_files(name, p.scene):
+            truths = TruthSet(data.get(p.scene).scene.grasps)
         correct[p.scene] = is_correct(p.grasp, truths)
     accuracy = sum(correct.values()) / len(correct)
     return Upload(name, fmt, resolution, predictions, accuracy, correct)
