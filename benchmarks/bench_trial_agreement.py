@@ -33,7 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +72,7 @@ class Tally:
     seconds: float = 0.0
     steps: int = 0
     simulated: int = 0
-    outcomes: list | None = None  # candidate successes (None where rejected)
+    outcomes: list[bool | None] = field(default_factory=list)  # candidate successes (None: rejected)
     written_ok: int = 0
     written: int = 0
 
@@ -118,7 +118,7 @@ def main() -> None:
     step = max(1, len(scenes) // args.scenes)
     scenes = scenes[::step][: args.scenes]
     sampler = AnnotationConfig().sampler.model_copy(update={"candidates": args.candidates})
-    tallies = {n: Tally(outcomes=[]) for n in names}
+    tallies = {n: Tally() for n in names}
     for js in scenes:
         loaded = load_scene(dataset.root, js)
         scene, camera, depth = loaded.scene, loaded.record.camera, loaded.depth
