@@ -22,10 +22,12 @@ over the reference in the same run, simulated steps per trial, and
   are re-simulated by SGT under that same setting, bit for bit, so their self-consistency stays
   what ``bench_labels.py`` measures (100% so far).
 
-Built-in settings (``SETTINGS``): ``reference`` (the trial as specified: 10 cm approach in 0.5 s,
-0.5 s close, 0.6 s lift and move, 0.2 s hold), ``default`` (the scene's own settings), shorter
-phases one by one and together, and engine settings (a 3 ms step, one contact per pair, a
-pyramidal cone, the early-stop check every 50 steps).
+Built-in settings (``SETTINGS``), each the reference with one change so that it means the same on
+any dataset: ``reference`` (the trial as specified: 10 cm approach simulated in 0.5 s, 0.5 s close,
+0.6 s lift and move, 0.2 s hold), ``default`` (the scene's own settings), ``defaults`` (this
+version's default trial and physics), shorter phases one by one and together, the kinematic
+approach alone and with shorter phases, and engine settings (contact islands off, a 3 ms step, one
+contact per pair, a pyramidal cone, the early-stop check every 50 steps).
 """
 
 from __future__ import annotations
@@ -40,30 +42,52 @@ import numpy as np
 
 from jacquard.annotate.annotate import grasp_pose
 from jacquard.annotate.sampler import draw_candidates
-from jacquard.config import AnnotationConfig
+from jacquard.config import AnnotationConfig, PhysicsConfig, TrialConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import GraspPose
 from jacquard.seeds import derive_seed
 from jacquard.service.trials import load_scene
 from jacquard.sim.trial import run_trials
 
+# The trial as specified (simulated 10 cm approach in 0.5 s, 0.5 s close, 0.6 s lift and move, 0.2 s
+# hold, contact islands): what the other settings are compared with, and what bench_trials runs
+# PyBullet on. Every built-in setting is the reference with one change, whatever the dataset's own.
+REFERENCE_TRIAL = {"approach_distance": 0.10, "approach_time": 0.5, "close_time": 0.5,
+                   "lift_time": 0.6, "move_time": 0.6, "hold_time": 0.2}
+REFERENCE_PHYSICS = {"islands": True}
+
+
+def changed(trial: dict | None = None, physics: dict | None = None) -> dict:
+    """The reference with ``trial`` and ``physics`` overrides."""
+    return {
+        "trial": {**REFERENCE_TRIAL, **(trial or {})},
+        "physics": {**REFERENCE_PHYSICS, **(physics or {})},
+    }
+
+
 SHORT = {"approach_distance": 0.05, "approach_time": 0.25, "close_time": 0.3, "hold_time": 0.1}
+KINEMATIC_SHORT = {"approach_time": 0.0, "close_time": 0.3, "hold_time": 0.1}
 SETTINGS: dict[str, dict] = {
-    "reference": {"trial": {"approach_distance": 0.10, "approach_time": 0.5, "close_time": 0.5,
-                            "lift_time": 0.6, "move_time": 0.6, "hold_time": 0.2}},
-    "default": {},
+    "reference": changed(),
+    "default": {},  # the scene's own settings
+    "defaults": {"trial": TrialConfig().to_dict(), "physics": PhysicsConfig().to_dict()},  # this version's
     # shorter phases
-    "approach-5cm": {"trial": {"approach_distance": 0.05, "approach_time": 0.25}},
-    "approach-2cm": {"trial": {"approach_distance": 0.02, "approach_time": 0.1}},
-    "close-0.4s": {"trial": {"close_time": 0.4}},
-    "hold-0.1s": {"trial": {"hold_time": 0.1}},
-    "short": {"trial": SHORT},
-    "short+fast-lift": {"trial": {**SHORT, "lift_time": 0.45, "move_time": 0.45}},
+    "approach-5cm": changed({"approach_distance": 0.05, "approach_time": 0.25}),
+    "approach-2cm": changed({"approach_distance": 0.02, "approach_time": 0.1}),
+    "close-0.4s": changed({"close_time": 0.4}),
+    "hold-0.1s": changed({"hold_time": 0.1}),
+    "short": changed(SHORT),
+    "short+fast-lift": changed({**SHORT, "lift_time": 0.45, "move_time": 0.45}),
+    # a kinematic approach (the path swept, not simulated), alone and with shorter phases
+    "kinematic": changed({"approach_time": 0.0}),
+    "kinematic+short": changed(KINEMATIC_SHORT),
+    "kinematic+short+lift-0.5s": changed({**KINEMATIC_SHORT, "lift_time": 0.5, "move_time": 0.5}),
     # the engine
-    "step-3ms": {"physics": {"timestep": 0.003, "solref": [0.006, 1.0]}},
-    "no-multiccd": {"physics": {"multiccd": False}},
-    "pyramidal-cone": {"physics": {"cone": "pyramidal"}},
-    "check-every-50": {"trial": {"check_every": 50}},
+    "no-islands": changed(physics={"islands": False}),
+    "step-3ms": changed(physics={"timestep": 0.003, "solref": [0.006, 1.0]}),
+    "no-multiccd": changed(physics={"multiccd": False}),
+    "pyramidal-cone": changed(physics={"cone": "pyramidal"}),
+    "check-every-50": changed({"check_every": 50}),
 }
 
 

@@ -2,11 +2,16 @@
 
 Run: ``python benchmarks/bench_trials.py [--trials 8] [--candidates 200] [--seed 0]``
 
-* **trials/s/core**: the same fully simulated trials (good top-down grasps with small random jitter,
-  none rejected by the pre-check) on a few boxes and cylinders, in MuJoCo (step loop and
+* **trials/s/core**: fully simulated trials (good top-down grasps with small random jitter, none
+  rejected by the pre-check) on a few boxes and cylinders, in MuJoCo (step loop and
   ``mujoco.rollout``) and in the PyBullet reference (``pybullet_reference.py``: same gripper, same
-  controls, same outcome rules). Times are CPU seconds of this process (``time.process_time``), i.e.
-  per core, which is robust to other jobs sharing the machine. Targets: MuJoCo >= 3x PyBullet.
+  controls, same outcome rules). Two trials: the **default** (kinematic approach, shorter close and
+  hold) and the **reference**, the trial as specified (``bench_trial_agreement.REFERENCE_TRIAL``:
+  the approach simulated, longer phases). Printed: the engine ratio (PyBullet / MuJoCo, each running
+  the same trial) and the ratio of MuJoCo's default trial against PyBullet's reference trial
+  (target >= 8x: the speed of the engine and of the trial together; ``bench_trial_agreement.py``
+  measures that the default trial keeps the reference's outcomes). Times are CPU seconds of this
+  process (``time.process_time``), i.e. per core, which is robust to other jobs sharing the machine.
 * **candidates/s/core**: random candidates around each object (centre on the surface under a random
   point of the object's footprint + 2 cm, approach tilted up to 20° from vertical, random closing
   angle, opening 1-10 cm, 2 cm jaws) through ``GraspSimulator.run_batch``, kinematic rejections
@@ -23,6 +28,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from bench_trial_agreement import REFERENCE_PHYSICS, REFERENCE_TRIAL
+from jacquard.config import PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.settle import ObjectPose, settle
@@ -95,10 +102,12 @@ def random_candidates(
 class Row:
     name: str
     trials: int
-    mj_loop: float  # CPU s
+    mj_loop: float  # CPU s, default trial
     mj_rollout: float
     mj_threads_wall: float  # wall s, rollout on 2 threads
-    pb: float
+    mj_ref: float  # CPU s, rollout of the reference trial
+    pb: float  # CPU s, PyBullet on the default trial
+    pb_ref: float  # CPU s, PyBullet on the reference trial
     mj_steps: int
     pb_steps: int
     mj_success: int
@@ -115,11 +124,23 @@ def cpu(fn):
     return out, time.process_time() - t
 
 
+def bullet(obj: PreparedObject, pose: ObjectPose, grasps: list[GraspPose], trial: TrialConfig):
+    ref = BulletTrial(obj, JAW, trial=trial)
+    out, seconds = cpu(lambda: [ref.run(pose, g) for g in grasps])
+    ref.close()
+    return out, seconds
+
+
 def bench_object(obj: PreparedObject, args: argparse.Namespace, rng: np.random.Generator) -> Row:
     pose = settle(obj, args.seed).require().pose
     sim = GraspSimulator(obj, JAW)
-    grasps = [g for g in good_grasps(obj, pose, 4 * args.trials, rng) if sim.reject(pose, g) is None]
-    grasps = grasps[: args.trials]
+    reference = TrialConfig(**REFERENCE_TRIAL)
+    ref_sim = GraspSimulator(obj, JAW, physics=PhysicsConfig(**REFERENCE_PHYSICS), trial=reference)
+    grasps = [
+        g
+        for g in good_grasps(obj, pose, 4 * args.trials, rng)
+        if sim.reject(pose, g) is None and ref_sim.reject(pose, g) is None
+    ][: args.trials]
     loop, t_loop = cpu(lambda: [sim.run(pose, g) for g in grasps])
     batch, t_roll = cpu(lambda: sim.run_batch(pose, grasps))
     wall = time.perf_counter()
@@ -127,20 +148,22 @@ def bench_object(obj: PreparedObject, args: argparse.Namespace, rng: np.random.G
     wall = time.perf_counter() - wall
     assert all(a.same_as(b) for a, b in zip(threaded, batch, strict=True)), "threads change the results"
     assert all(a.same_as(b) for a, b in zip(loop, batch, strict=True)), "rollout differs from the loop"
-    ref = BulletTrial(obj, JAW)
-    bullet, t_pb = cpu(lambda: [ref.run(pose, g) for g in grasps])
-    ref.close()
+    _, t_ref = cpu(lambda: ref_sim.run_batch(pose, grasps))
+    pb_default, t_pb = bullet(obj, pose, grasps, sim.trial)
+    _, t_pb_ref = bullet(obj, pose, grasps, reference)
     row = Row(
         obj.name,
         len(grasps),
         t_loop,
         t_roll,
         wall,
+        t_ref,
         t_pb,
+        t_pb_ref,
         sum(r.steps for r in batch),
-        sum(s for _, s in bullet),
+        sum(s for _, s in pb_default),
         sum(r.success for r in batch),
-        sum(o.value == "success" for o, _ in bullet),
+        sum(o.value == "success" for o, _ in pb_default),
     )
     cands = random_candidates(sim, obj, pose, args.candidates, rng)
     results, row.cand_time = cpu(lambda: sim.run_batch(pose, cands))
@@ -162,28 +185,36 @@ def main() -> None:
     rows = [bench_object(o, args, rng) for o in test_objects()]
 
     print(
-        f"\nMuJoCo {mujoco.__version__} vs PyBullet, CPU time of one core; "
+        f"\nMuJoCo {mujoco.__version__} vs PyBullet, trials per CPU second of one core; "
         "trial = approach, close, lift, move, hold, release\n"
+        "default: this version's trial (kinematic approach); reference: the trial as specified\n"
     )
     head = (
-        f"{'object':<22}{'n':>3} {'MJ loop/s':>10}{'MJ rollout/s':>13}{'PyBullet/s':>11}{'ratio':>7}"
-        f"{'steps ratio':>12}{'succ MJ/PB':>11}"
+        f"{'object':<22}{'n':>3} {'MJ loop':>8}{'MJ rollout':>11}{'PB':>7}{'engine':>7}"
+        f"{'MJ ref':>8}{'PB ref':>8}{'engine':>7}{'default/PB ref':>15}{'succ MJ/PB':>11}"
     )
+    print(f"{'':<26}{'--- default trial ----------------':<34}{'--- reference trial --':<23}")
     print(head)
     print("-" * len(head))
-    for r in rows:
-        ratio = r.pb / r.mj_rollout
-        steps_ratio = (r.mj_steps / r.mj_rollout) / (r.pb_steps / r.pb)
-        print(
-            f"{r.name:<22}{r.trials:>3} {r.trials / r.mj_loop:>10.1f}{r.trials / r.mj_rollout:>13.1f}"
-            f"{r.trials / r.pb:>11.1f}{ratio:>7.2f}{steps_ratio:>12.2f}{r.mj_success:>6}/{r.pb_success}"
+
+    def line(name: str, n: int, loop: float, roll: float, pb: float, ref: float, pb_ref: float) -> str:
+        return (
+            f"{name:<22}{n:>3} {n / loop:>8.1f}{n / roll:>11.1f}{n / pb:>7.1f}{pb / roll:>6.2f}×"
+            f"{n / ref:>8.1f}{n / pb_ref:>8.1f}{pb_ref / ref:>6.2f}×{pb_ref / roll:>14.2f}×"
         )
+
+    for r in rows:
+        print(line(r.name, r.trials, r.mj_loop, r.mj_rollout, r.pb, r.mj_ref, r.pb_ref)
+              + f"{r.mj_success:>6}/{r.pb_success}")
     n = sum(r.trials for r in rows)
-    t_mj, t_loop, t_pb = (sum(getattr(r, k) for r in rows) for k in ("mj_rollout", "mj_loop", "pb"))
+    totals = [sum(getattr(r, k) for r in rows) for k in ("mj_loop", "mj_rollout", "pb", "mj_ref", "pb_ref")]
     print("-" * len(head))
+    print(line("all", n, *totals))
+    t_roll, t_pb_ref = totals[1], totals[4]
+    steps = sum(r.mj_steps for r in rows) / n
     print(
-        f"{'all':<22}{n:>3} {n / t_loop:>10.1f}{n / t_mj:>13.1f}{n / t_pb:>11.1f}{t_pb / t_mj:>7.2f}"
-        f"{(sum(r.mj_steps for r in rows) / t_mj) / (sum(r.pb_steps for r in rows) / t_pb):>12.2f}"
+        f"\nMuJoCo default trial against PyBullet reference trial: {t_pb_ref / t_roll:.2f}× "
+        f"(target 8×); {steps:.0f} steps per default trial"
     )
 
     wall = sum(r.mj_threads_wall for r in rows)

@@ -128,7 +128,7 @@ class BulletTrial:
         pb.resetBasePositionAndOrientation(
             g, plan.mocap_pos.tolist(), _xyzw(plan.mocap_quat), physicsClientId=c
         )
-        q0 = [0.0, 0.0, -self.trial.approach_distance, plan.half_opening, plan.half_opening]
+        q0 = self.script.initial_qpos(scene, plan, LAYOUT, 12)[LAYOUT.palm_qpos :]  # palm xyz, fingers
         for j, q in enumerate(q0):
             pb.resetJointState(g, j, q, 0.0, physicsClientId=c)
         grip = self.geometry.config.grip_force

@@ -57,6 +57,16 @@ def test_geometry_only_dataset_layout(dataset):
     assert record.object["hull_hash"] and record.versions["mujoco"].startswith("4.0")
 
 
+def test_a_scene_record_without_the_islands_setting_is_read_with_islands_on(dataset):
+    """Records written before ``physics.islands`` existed ran with islands: SGT rebuilds them so."""
+    info = next(iter(JacquardDataset(dataset))).scene_info
+    assert info["physics"]["islands"] is False  # written by this version, with its default
+    older = json.loads(json.dumps(info))
+    del older["physics"]["islands"]
+    assert SceneRecord.from_dict(older).physics.islands is True
+    assert SceneRecord.from_dict(info).physics.islands is False
+
+
 def test_rows_are_in_jacquard_order(dataset):
     s = next(iter(JacquardDataset(dataset)))
     record = SceneRecord.from_dict(s.scene_info)

@@ -59,6 +59,20 @@ def test_configs_round_trip_through_json():
     assert GripperConfig().jaw_sizes == (0.01, 0.02, 0.03, 0.04, 0.06)
 
 
+def test_contact_islands_are_off_by_default_and_on_for_records_that_predate_the_setting():
+    """Islands off is the default (docs/speed.md); a scene record written before the setting existed
+    ran with MuJoCo's islands, so it is read back with them, and re-simulated as it was labelled."""
+    island = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    for islands in (False, True):
+        model = build_model(box(0.05, 0.05, 0.05), PhysicsConfig(islands=islands))
+        assert bool(model.opt.disableflags & island) is not islands
+    assert PhysicsConfig().islands is False
+    older = PhysicsConfig().to_dict()
+    del older["islands"]
+    assert PhysicsConfig.from_record(older) == PhysicsConfig(islands=True)
+    assert PhysicsConfig.from_record(PhysicsConfig().to_dict()) == PhysicsConfig()
+
+
 def test_config_refuses_unresolvable_stiffness():
     with pytest.raises(ValueError, match="solref"):
         PhysicsConfig(timestep=0.004, solref=(0.004, 1.0))

@@ -149,11 +149,11 @@ SCENARIOS = [
     ),
     Scenario(
         # The bench rests on the lower finger, so the lift needs no friction; on pads with μ = 0.01 it
-        # slides along the finger in a quick move (200 ms) and ends ~8 cm past the carried position.
+        # slides along the finger in a quick move (150 ms) and ends ~8 cm past the carried position.
         "bench_slides_on_slippery_pads",
         Outcome.SLIPPED,
-        lambda: bench_seat_from_the_side(trial=TrialConfig(move_time=0.2), **slippery(0.01)),
-        lambda: bench_seat_from_the_side(trial=TrialConfig(move_time=0.2)),
+        lambda: bench_seat_from_the_side(trial=TrialConfig(move_time=0.15), **slippery(0.01)),
+        lambda: bench_seat_from_the_side(trial=TrialConfig(move_time=0.15)),
         Outcome.NOT_RELEASED,
     ),
     Scenario(
@@ -234,7 +234,7 @@ def _com_shift(setup: Setup, step: int) -> np.ndarray:
 
 
 def test_slipped_bench_is_held_high_but_off_the_carried_position():
-    setup = bench_seat_from_the_side(trial=TrialConfig(move_time=0.2), **slippery(0.01))
+    setup = bench_seat_from_the_side(trial=TrialConfig(move_time=0.15), **slippery(0.01))
     sch = Schedule.of(setup.trial, setup.physics.timestep)
     shift = _com_shift(setup, sch.hold_end)
     move = setup.trial.move_distance * np.array(setup.trial.move_direction)
@@ -244,12 +244,46 @@ def test_slipped_bench_is_held_high_but_off_the_carried_position():
 
 def test_approach_rejection_is_the_start_pose_not_the_grasp_pose():
     """Rejected on the 15 cm bench, the same grasp on a 20 cm bench (the other leg 5 cm farther from
-    where the approach starts) is accepted."""
+    where the approach starts) is accepted (with the default kinematic approach and a simulated one)."""
     near = bench_leg_from_inside(0.15)
     far = bench_leg_from_inside(0.20)
     for setup, expected in ((near, Outcome.REJECTED_COLLISION), (far, None)):
-        sim = GraspSimulator(setup.obj, setup.grasp.jaw, trial=setup.trial)
-        assert sim.reject(on_plane(setup.obj), setup.grasp) is expected
+        for trial in (setup.trial, setup.trial.model_copy(update={"approach_time": 0.5})):
+            sim = GraspSimulator(setup.obj, setup.grasp.jaw, trial=trial)
+            assert sim.reject(on_plane(setup.obj), setup.grasp) is expected
+
+
+def test_kinematic_approach_rejects_a_path_through_the_object():
+    """On the 10 cm bench the pose 10 cm back is beyond the other leg and the grasp pose is free, but
+    the path between crosses the leg. A simulated approach, which checks only its start, runs the
+    trial and its 2 kN palm servos shove the gripper through the leg; the kinematic sweep rejects it,
+    and accepts the same grasp approached from 3 cm back, clear of that leg."""
+    through = bench_leg_from_inside(0.10)
+    simulated = through.trial.model_copy(update={"approach_time": 0.5})
+    assert through.trial.kinematic_approach and not simulated.kinematic_approach
+    scene = on_plane(through.obj)
+    pushed = GraspSimulator(through.obj, 0.02, trial=simulated)
+    assert pushed.reject(scene, through.grasp) is None
+    assert pushed.run(scene, through.grasp).steps > 0
+    assert GraspSimulator(through.obj, 0.02, trial=through.trial).reject(scene, through.grasp) is (
+        Outcome.REJECTED_COLLISION
+    )
+    short = bench_leg_from_inside(0.10, approach_distance=0.03)
+    assert GraspSimulator(short.obj, 0.02, trial=short.trial).reject(scene, short.grasp) is None
+
+
+def test_kinematic_approach_starts_at_the_grasp_pose_at_rest():
+    """No approach steps, the palm at the grasp pose from step 0; a simulated approach of any
+    duration keeps at least one step."""
+    setup = cube_from_above()
+    sim = GraspSimulator(setup.obj, 0.02, trial=setup.trial)
+    assert sim.script.schedule.bounds[0] == 0 and not sim.script.schedule.approach.any()
+    plan = sim.plan(setup.grasp)
+    q = sim.script.initial_qpos(on_plane(setup.obj), plan, sim.layout, sim.model.nq)
+    assert q[sim.layout.palm_qpos : sim.layout.palm_qpos + 3].tolist() == [0.0, 0.0, 0.0]
+    controls = sim.script.controls([plan], 0, 1)[0, 0]
+    assert controls[:3].tolist() == [0.0, 0.0, 0.0]  # the palm's target is where it starts
+    assert Schedule.of(TrialConfig(approach_time=1e-4), 0.002).bounds[0] == 1
 
 
 def test_a_long_bar_holds_near_its_end_as_real_jacquard_labels_it():

@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Self
+from typing import ClassVar, Literal, Self
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -58,11 +58,24 @@ class PhysicsConfig(_Config):
     warmstart: bool = Field(
         True, description="solver warm start (trials zero it at each early-stop checkpoint, see sim.trial)"
     )
+    islands: bool = Field(
+        False, description="solve contact islands separately (off, the default: 7% faster trials, "
+        "outcomes the same to 1 in 5,000)"
+    )
     solver_iterations: int = Field(100, gt=0)
     solver_tolerance: float = Field(1e-8, gt=0)
     gravity: float = Field(-9.81, description="gravity along world z, m/s²")
     object_friction: Triple = Field((0.5, 0.005, 0.0001), description="sliding, torsional (m), rolling (m)")
     plane_friction: Triple = Field((0.5, 0.005, 0.0001), description="sliding, torsional (m), rolling (m)")
+
+    # Settings added after scene records were first written, with the value that records lacking
+    # them ran with, so that SGT re-runs an older scene exactly as it was labelled.
+    ADDED_SINCE_RECORDS: ClassVar[dict[str, object]] = {"islands": True}
+
+    @classmethod
+    def from_record(cls, d: dict) -> PhysicsConfig:
+        """The physics of a scene record, written by this version or an earlier one."""
+        return cls.from_dict({**cls.ADDED_SINCE_RECORDS, **d})
 
     @field_validator("integrator")
     @classmethod
@@ -186,12 +199,14 @@ class TrialConfig(_Config):
     """
 
     approach_distance: float = Field(0.10, gt=0, description="pre-grasp offset back along the approach, m")
-    approach_time: float = Field(0.5, gt=0, description="s")
+    approach_time: float = Field(
+        0.0, ge=0, description="s; 0: kinematic approach, the path swept for collisions (sim.script)"
+    )
     grasp_depth: float = Field(0.02, ge=0, description="fingertips go this far past the surface point, m")
     plane_clearance: float = Field(
         0.003, ge=0, description="grasp depth is cut to keep fingertips this high, m"
     )
-    close_time: float = Field(0.5, gt=0, description="s")
+    close_time: float = Field(0.3, gt=0, description="s (the trial as specified: 0.5; docs/speed.md)")
     close_ramp: float = Field(
         0.6, gt=0, le=1, description="fraction of close_time the finger target ramps over"
     )
@@ -200,7 +215,7 @@ class TrialConfig(_Config):
     move_distance: float = Field(0.20, ge=0, description="m")
     move_direction: tuple[float, float] = Field((1.0, 0.0), description="world xy direction of the move")
     move_time: float = Field(0.6, gt=0, description="s")
-    hold_time: float = Field(0.2, ge=0, description="s")
+    hold_time: float = Field(0.1, ge=0, description="s (the trial as specified: 0.2; docs/speed.md)")
     release_time: float = Field(0.4, gt=0, description="longest wait for the object to fall after opening, s")
     # Decisions
     collision_tolerance: float = Field(
@@ -223,6 +238,11 @@ class TrialConfig(_Config):
     check_every: int = Field(
         25, gt=0, description="early-stop check period, steps (the warm start is zeroed there)"
     )
+
+    @property
+    def kinematic_approach(self) -> bool:
+        """The gripper starts at the grasp pose, its path swept for collisions instead of simulated."""
+        return self.approach_time == 0
 
     @field_validator("move_direction")
     @classmethod

@@ -144,7 +144,7 @@ class SceneRecord:
                 object=d["object"],
                 pose=ObjectPose.from_dict(d["pose"]),
                 camera=Camera.from_dict(d["camera"]),
-                physics=PhysicsConfig.from_dict(d["physics"]),
+                physics=PhysicsConfig.from_record(d["physics"]),
                 gripper=GripperConfig.from_dict(d["gripper"]),
                 trial=TrialConfig.from_dict(d["trial"]),
                 settle=SettleConfig.from_dict(d["settle"]),

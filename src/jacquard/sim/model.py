@@ -58,7 +58,8 @@ def build_mjcf(
     p = physics
     flags = (
         f'multiccd="{"enable" if p.multiccd else "disable"}" '
-        f'warmstart="{"enable" if p.warmstart else "disable"}"'
+        f'warmstart="{"enable" if p.warmstart else "disable"}" '
+        f'island="{"enable" if p.islands else "disable"}"'
     )
     meshes = "\n".join(
         f'    <mesh name="hull_{i}" vertex="{mjcf_floats(h.ravel())}"/>' for i, h in enumerate(hulls)

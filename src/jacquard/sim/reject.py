@@ -8,8 +8,12 @@ placed, without dynamics, at the grasp pose with the jaws at the pre-grasp openi
   ``collision_tolerance``;
 * ``rejected_empty`` if no hull enters the region the pads sweep when closing (a box of the pads'
   size between the inner faces) by at least ``min_overlap``;
-* ``rejected_collision`` too if the open gripper already penetrates something at the pre-grasp pose
-  where the trial starts (``approach_distance`` back along the approach).
+* ``rejected_collision`` too if the open gripper touches something on its way in: for a simulated
+  approach, at the pre-grasp pose where the trial starts (``approach_distance`` back along the
+  approach; on the way the dynamics decide); for a kinematic approach, anywhere on the path, swept by
+  conservative advancement (a rigid translation shorter than the gripper's clearance cannot make it
+  penetrate, so each step goes as far as the clearance plus the tolerance allows: exact, and a few
+  steps in free space).
 
 Distances are MuJoCo's own convex distances (``mj_geomDistance``, native CCD) between the model's
 geoms after ``mj_kinematics``, so the check sees exactly the shapes the dynamics collides. The check
@@ -28,6 +32,8 @@ from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.script import Outcome, Plan
 from jacquard.sim.settle import ObjectPose
+
+MIN_SWEEP_STEP = 0.0005  # m: the sweep's shortest step, for a zero collision tolerance
 
 
 class Precheck:
@@ -61,15 +67,36 @@ class Precheck:
             mujoco.mj_geomDistance(m, d, lay.between_geom, h, 0.0, None) < need for h in lay.hull_geoms
         ):
             return Outcome.REJECTED_EMPTY
+        if self.config.kinematic_approach:
+            return Outcome.REJECTED_COLLISION if self._path_collides() else None
         d.qpos[lay.palm_qpos + 2] = -self.config.approach_distance  # where the trial starts
         mujoco.mj_kinematics(m, d)
         return Outcome.REJECTED_COLLISION if self._collides() else None
 
+    def _clearance(self, distmax: float) -> float:
+        """The smallest signed distance from a finger or the palm to the plane or a hull (at most
+        ``distmax``)."""
+        m, d, lay = self.model, self.data, self.layout
+        others = (lay.plane_geom, *lay.hull_geoms)
+        return min(
+            mujoco.mj_geomDistance(m, d, g, o, distmax, None) for g in lay.gripper_geoms for o in others
+        )
+
     def _collides(self) -> bool:
         """Does a finger or the palm penetrate the plane or a hull (beyond the tolerance)?"""
+        return self._clearance(0.0) < -self.config.collision_tolerance
+
+    def _path_collides(self) -> bool:
+        """Does the open gripper touch anything from ``approach_distance`` back to the grasp pose (which
+        the caller has checked)?"""
         m, d, lay = self.model, self.data, self.layout
-        tol = -self.config.collision_tolerance
-        others = (lay.plane_geom, *lay.hull_geoms)
-        return any(
-            mujoco.mj_geomDistance(m, d, g, o, 0.0, None) < tol for g in lay.gripper_geoms for o in others
-        )
+        tol = self.config.collision_tolerance
+        to_go = self.config.approach_distance
+        while to_go > 0:
+            d.qpos[lay.palm_qpos + 2] = -to_go
+            mujoco.mj_kinematics(m, d)
+            clearance = self._clearance(to_go)
+            if clearance < -tol:
+                return True
+            to_go -= max(clearance + tol, MIN_SWEEP_STEP)
+        return False

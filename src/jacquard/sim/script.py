@@ -2,10 +2,14 @@
 
 The trial, after the kinematic pre-check (``sim.reject``) has accepted the grasp pose:
 
-1. **approach** (``approach_time``): the open gripper (pads ``opening + opening_margin`` apart,
-   capped at ``max_opening``) starts ``approach_distance`` back along the approach axis and moves
-   in until the fingertips are ``grasp_depth`` past the surface point (less if the fingertips would
-   come closer than ``plane_clearance`` to the plane);
+1. **approach**: the open gripper (pads ``opening + opening_margin`` apart, capped at
+   ``max_opening``) comes ``approach_distance`` along the approach axis until the fingertips are
+   ``grasp_depth`` past the surface point (less if the fingertips would come closer than
+   ``plane_clearance`` to the plane). Simulated, it moves in over ``approach_time``; kinematic
+   (``approach_time = 0``, the default), it starts at the grasp pose, at rest, once the pre-check
+   has swept the open gripper along the whole path without touching anything (``sim.reject``). In
+   free space the two agree: the simulated approach costs a fifth of a trial's steps and, once the
+   path is known to be free, changes nothing but the gripper's sag under its servos;
 2. **close** (``close_time``): both finger targets ramp over ``close_ramp · close_time`` from open to
    ``close_overshoot`` past closed; the force-limited servos then squeeze at ``grip_force`` each;
 3. **lift** ``lift_height`` straight up (world z), 4. **move** ``move_distance`` along the world-xy
@@ -94,7 +98,9 @@ class Schedule:
             config.hold_time,
             config.release_time,
         ]
-        bounds = tuple(int(b) for b in np.cumsum([round(t / dt) for t in times]))
+        steps = [round(t / dt) for t in times]
+        steps[0] = 0 if config.kinematic_approach else max(1, steps[0])
+        bounds = tuple(int(b) for b in np.cumsum(steps))
         k = np.arange(bounds[-1], dtype=float)
 
         def ramp(start: int, length: float) -> np.ndarray:
@@ -104,7 +110,7 @@ class Schedule:
         close_steps = (c - a) * config.close_ramp
         return cls(
             bounds=bounds,
-            approach=1.0 - smoothstep(ramp(0, a)),
+            approach=1.0 - smoothstep(ramp(0, a)) if a else np.zeros_like(k),
             close=np.clip(ramp(a, close_steps), 0.0, 1.0),
             lift=smoothstep(ramp(c, lf - c)),
             move=smoothstep(ramp(lf, mv - lf)),
@@ -193,10 +199,12 @@ class TrialScript:
         return out
 
     def initial_qpos(self, scene: ObjectPose, plan: Plan, layout: Layout, nq: int) -> np.ndarray:
-        """Object at its settled pose, palm at the pre-grasp offset, fingers open."""
+        """Object at its settled pose, palm at the pre-grasp offset (at the grasp pose for a kinematic
+        approach), fingers open."""
         q = np.zeros(nq)
         q[:7] = scene.qpos
-        q[layout.palm_qpos + 2] = -self.config.approach_distance
+        if not self.config.kinematic_approach:
+            q[layout.palm_qpos + 2] = -self.config.approach_distance
         q[layout.finger_qpos : layout.finger_qpos + 2] = plan.half_opening
         return q
 
