@@ -23,6 +23,7 @@ works on a private copy of the model, because the sweep box is resized to each g
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 
 import mujoco
 import numpy as np
@@ -73,18 +74,18 @@ class Precheck:
         mujoco.mj_kinematics(m, d)
         return Outcome.REJECTED_COLLISION if self._collides() else None
 
-    def _clearance(self, distmax: float) -> float:
-        """The smallest signed distance from a finger or the palm to the plane or a hull (at most
-        ``distmax``)."""
+    def _distances(self, distmax: float) -> Iterator[float]:
+        """Signed distances (at most ``distmax``) from each finger and the palm to the plane and each
+        hull, lazily, so that a penetration found early ends the check."""
         m, d, lay = self.model, self.data, self.layout
-        others = (lay.plane_geom, *lay.hull_geoms)
-        return min(
-            mujoco.mj_geomDistance(m, d, g, o, distmax, None) for g in lay.gripper_geoms for o in others
-        )
+        for g in lay.gripper_geoms:
+            for o in (lay.plane_geom, *lay.hull_geoms):
+                yield mujoco.mj_geomDistance(m, d, g, o, distmax, None)
 
     def _collides(self) -> bool:
         """Does a finger or the palm penetrate the plane or a hull (beyond the tolerance)?"""
-        return self._clearance(0.0) < -self.config.collision_tolerance
+        tol = -self.config.collision_tolerance
+        return any(x < tol for x in self._distances(0.0))
 
     def _path_collides(self) -> bool:
         """Does the open gripper touch anything from ``approach_distance`` back to the grasp pose (which
@@ -95,7 +96,7 @@ class Precheck:
         while to_go > 0:
             d.qpos[lay.palm_qpos + 2] = -to_go
             mujoco.mj_kinematics(m, d)
-            clearance = self._clearance(to_go)
+            clearance = min(self._distances(to_go))
             if clearance < -tol:
                 return True
             to_go -= max(clearance + tol, MIN_SWEEP_STEP)
