@@ -3,8 +3,9 @@
 Run: ``python benchmarks/bench_decompose.py [--objects /tmp/real-meshes] [--limit N]
 [--settings default,coarse,fine,old] [--scenes 2] [--candidates 600] [--resolution 512] [--fresh]``
 
-The meshes: ``python benchmarks/real_meshes.py /tmp/real-meshes`` (27 household and irregular
-models from the robosuite and pybullet wheels).
+The meshes: ``python benchmarks/real_meshes.py /tmp/real-meshes`` (49 household and irregular
+models; ``--set old`` for the 27 from the robosuite and pybullet wheels that the figures of
+docs/decomposition.md were measured on, ``--set new`` for the 22 from the LIBERO asset wheels).
 
 1. Every mesh goes through the default pipeline (``DecompositionConfig()``: exact shortcuts, CoACD,
    fallbacks) in its canonical frame, as ``prepare_object`` does. The meshes that reach CoACD are
@@ -56,6 +57,7 @@ from jacquard.config import (
     GenerateConfig,
     SamplerConfig,
 )
+from jacquard.grasp import DepthView
 from jacquard.objects import ObjectConfig, ObjectError, load_raw, resolve_objects
 from jacquard.objects.decompose import clean_hulls, coverage, decompose_mesh, hull_hash, mesh_hash, run_coacd
 from jacquard.objects.normalize import canonical_frame
@@ -175,7 +177,8 @@ def agreement(ref, fine_canonical: list[np.ndarray], canonical: trimesh.Trimesh,
         depth = depth.astype(np.float32)
         rng = np.random.default_rng(derive_seed(config.seed, fast.name, k, "annotate"))
         drawn = draw_candidates(camera, depth, mask, sampler, rng)
-        poses = [p for g in drawn if (p := grasp_pose(camera, depth, g)) is not None]
+        view = DepthView(camera, depth)
+        poses = [p for g in drawn if (p := grasp_pose(view, g, config.trial)) is not None]
         if not poses:
             continue
         a = run_trials(SceneState(fast, pose), poses, physics=config.physics, gripper=config.gripper,

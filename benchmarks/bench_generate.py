@@ -3,7 +3,8 @@
 Run: ``python benchmarks/bench_generate.py [--objects builtin:3 | real | FOLDER] [--scenes-per-object 4]
 [--resolution 1024] [--workers 1 2] [--rounds 2] [--before JSON] [--keep DIR]``
 
-``--objects real`` is the real-mesh evaluation set (``benchmarks/real_meshes.py``, fetched with pip).
+``--objects real`` is the old part of the real-mesh evaluation set (``benchmarks/real_meshes.py``: the 27
+meshes tuned on, fetched with pip).
 
 The same jobs (default settings: 1024², 2000 candidates, rendering on) are generated once per run, each
 into its own folder and in its own fresh process, so every run pays its own start-up (spawning
@@ -206,7 +207,7 @@ def main() -> None:
 
     if args.objects == "real":
         if not DEFAULT_SET.is_dir():
-            fetch_real_meshes(DEFAULT_SET)
+            fetch_real_meshes(DEFAULT_SET, which="old")
         args.objects = str(DEFAULT_SET)
     base = args.keep or Path(tempfile.mkdtemp(prefix="jacquard-bench-generate-"))
     overrides: dict = {"scenes_per_object": args.scenes_per_object, "resolution": args.resolution,

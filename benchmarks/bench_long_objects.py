@@ -26,7 +26,7 @@ import numpy as np
 
 from jacquard.config import TORSIONAL_FRICTION_M
 from jacquard.formats.jacquard import JacquardDataset, dataset_camera
-from jacquard.grasp import Grasp
+from jacquard.grasp import Grasp, trial_pose
 from jacquard.masks import mask_axes
 from jacquard.scene import Scene
 from jacquard.service.trials import load_scene
@@ -90,7 +90,7 @@ def main() -> None:
         grasps, distances = found
         loaded = load_scene(root, scene)
         rebuilt = Scene.from_record(loaded.record, loaded.obj)
-        poses = [g.to_3d(loaded.record.camera, loaded.depth) for g in grasps]
+        poses = [trial_pose(loaded.view, g, loaded.record.trial) for g in grasps]
         for torsion in TORSIONS_M:
             f = loaded.record.gripper.finger_friction
             gripper = loaded.record.gripper.model_copy(update={"finger_friction": (f[0], torsion, f[2])})

@@ -1,20 +1,24 @@
 """Benchmark: real meshes in, Jacquard-like labels out? Every figure beside real Jacquard's.
 
-Run: ``python benchmarks/bench_real_meshes.py [--objects FOLDER] [--scenes-per-object 2]
-[--resolution 1024] [--size-law uniform|log-uniform|metric] [--no-gripper-fit] [--workers N]
-[--out DIR]``
+Run: ``python benchmarks/bench_real_meshes.py [--objects FOLDER | --set old|new|all]
+[--scenes-per-object 2] [--resolution 1024] [--size-law uniform|log-uniform|metric]
+[--no-gripper-fit] [--workers N] [--out DIR]``
 
 Without ``--objects`` the real-mesh evaluation set is fetched with pip (``benchmarks/real_meshes.py``:
-27 household and irregular object models from the robosuite and pybullet wheels). Default settings
-otherwise, as a new user would run ``jacquard generate --objects FOLDER``.
+49 household and irregular object models; ``--set old`` the 27 from the robosuite and pybullet
+wheels that everything was tuned on, ``--set new`` the 22 scanned and modelled household objects of
+the LIBERO asset wheels added after, ``--set all``, the default, both). Over more than one set the
+yield, lines and positions are also given per set. Default settings otherwise, as a new user would
+run ``jacquard generate --objects FOLDER``.
 
 1. Each mesh is prepared once with an empty hull cache: decomposition seconds (wall, and CPU of
    this process plus its CoACD children) and the method that gave the hulls.
 2. The dataset is generated (rendered, all workers); then, beside the real figures:
    scene yield (target ≥ 90%), lines and positions per labelled scene (targets: medians within
-   ×1.5 of 106 and 30.5), object sizes (the mask's long side in cm, per object; KS distance to the
-   real samples), the stereo figures of ``bench_stereo_fidelity.py`` (each within ×1.5 of real;
-   the two shares of the image are printed but not judged, the sensor being judged per object pixel),
+   ×1.5 of 106 and 30.5; the positions' 10th percentile ≥ 8, real 10), object sizes (the mask's
+   long side in cm, per object; KS distance to the real samples), the stereo figures of
+   ``bench_stereo_fidelity.py`` (each within ×1.5 of real; the two shares of the image are printed
+   but not judged, the sensor being judged per object pixel),
    the opening / object-width ratio quartiles (each within ±0.1 of real) and the share of openings
    above 10 cm, decomposition seconds (target: median ≤ 15 s), CPU seconds per scene by stage.
 3. The size laws against the real samples: each law's deciles through the mask-to-longest-side
@@ -45,9 +49,9 @@ from jacquard.pipeline.manifest import read_manifest
 from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.stats import dataset_stats, object_size_cm
 from jacquard.yields import REAL_JACQUARD, comparison_rows, yield_figures
-from real_meshes import fetch_real_meshes
+from real_meshes import ALL, OLD, SET_FOLDERS, SETS, real_mesh_folder, set_of
 
-DEFAULT_SET = Path.home() / ".cache" / "jacquard" / "real-meshes"
+DEFAULT_SET = SET_FOLDERS[OLD]  # the old 27 (bench_generate.py's real set)
 # opening_figures on the 48 real samples (docs/openings.md), used when they are absent; the issue's
 # 1.29 / 1.46 / 1.51 came from another width measure than the one applied here to both datasets
 REAL_OPENINGS = {"ratio_q25": 1.404, "ratio_median": 1.503, "ratio_q75": 1.565, "share_above_10cm": 0.286}
@@ -112,6 +116,8 @@ def row(name: str, ours: str, real: str, ok: bool | None = None) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", type=Path, default=None, help="folder of meshes (default: the fetched set)")
+    p.add_argument("--set", choices=SETS, default=ALL, dest="which",
+                   help="the fetched real-mesh set: old (the 27 tuned on), new (added after), all (default)")
     p.add_argument("--out", type=Path, default=None, help="work folder (default /tmp/bench-real-<law>)")
     p.add_argument("--scenes-per-object", type=int, default=2)
     p.add_argument("--resolution", type=int, default=1024)
@@ -123,18 +129,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
-    folder = args.objects
-    if folder is None:
-        folder = DEFAULT_SET
-        if not folder.is_dir():
-            fetch_real_meshes(folder)
+    folder = args.objects or real_mesh_folder(args.which)
     overrides: dict = {"seed": args.seed, "scenes_per_object": args.scenes_per_object,
                        "resolution": args.resolution,
                        "objects": {"size_law": args.size_law, "gripper_fit": args.gripper_fit},
                        "annotation": {"sampler": {"candidates": args.candidates}}}
     probe = GenerateConfig.load(None, overrides)
     fit = "" if probe.objects.gripper_fit else "-nofit"
-    out = args.out or Path(f"/tmp/bench-real-{probe.objects.size_law}{fit}")
+    part = "" if args.objects or args.which == ALL else f"-{args.which}"
+    out = args.out or Path(f"/tmp/bench-real-{probe.objects.size_law}{fit}{part}")
     out.mkdir(parents=True, exist_ok=True)
     overrides["objects"]["cache_dir"] = str(out / "hulls")
     config = GenerateConfig.load(None, overrides)
@@ -173,6 +176,17 @@ def main() -> None:
     row("target: lines median within ×1.5 of 106", f"{lines:.1f}", "106", 106 / 1.5 <= lines <= 106 * 1.5)
     row("target: positions median within ×1.5 of 30.5", f"{positions:.1f}", "30.5",
         30.5 / 1.5 <= positions <= 30.5 * 1.5)
+    positions_q10 = (yields["positions_per_labelled_scene"] or {}).get("q10", 0.0)
+    row("target: positions per labelled scene q10 >= 8", f"{positions_q10:.1f}",
+        f"{REAL_JACQUARD['positions_per_scene']['q10']:g}", positions_q10 >= 8)
+    by_set = set_yields(records)
+    if len(by_set) > 1:
+        for name, f in by_set.items():
+            lines_m = (f["lines_per_labelled_scene"] or {}).get("median")
+            positions_m = (f["positions_per_labelled_scene"] or {}).get("median")
+            row(f"{name} set ({f['objects']} objects): yield / lines / positions median",
+                f"{f['scene_yield'] or 0:.0%} / {lines_m or 0:.1f} / {positions_m or 0:.1f}",
+                f"≈{REAL_JACQUARD['scene_yield']:.0%} / 106 / 30.5")
     if sizes:
         row("object long side cm, per object (min/median/max)",
             f"{min(sizes['long_side']):.1f} / {sizes['long_side_median']:.1f} / "
@@ -244,9 +258,20 @@ def main() -> None:
         for law, deciles, ks in law_comparison(per_scene, real_sizes):
             print(f"  {law:<12} deciles {deciles}   KS {ks:.2f}")
         print("  real sorted   " + " ".join(f"{v:g}" for v in real_sizes))
-    (out / "figures.json").write_text(json.dumps({"yield": yields, "sizes": sizes, "stereo": ours_stereo,
+    (out / "figures.json").write_text(json.dumps({"yield": yields, "yield_by_set": by_set, "sizes": sizes,
+                                                  "stereo": ours_stereo,
                                                   "openings": openings, "decomposition": decomp,
                                                   "grasp_spread": grasp_spread}, indent=1))
+
+
+def set_yields(records: list[dict]) -> dict[str, dict]:
+    """Yield figures per real-mesh set (``old``, ``new``; ``other`` for objects of neither)."""
+    sets = set_of()
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(sets.get(r["object"], "other"), []).append(r)
+    return {name: {**yield_figures(rs), "objects": len({r["object"] for r in rs})}
+            for name, rs in sorted(groups.items())}
 
 
 def mask_to_drawn_ratio(root: Path, drawn_cm: dict[str, float]) -> float:

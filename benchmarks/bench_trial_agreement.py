@@ -148,8 +148,8 @@ def main() -> None:
         scene, camera, depth = loaded.scene, loaded.record.camera, loaded.depth
         rng = np.random.default_rng(derive_seed(args.seed, js.name))
         candidates = draw_candidates(camera, depth, scene.mask, sampler, rng)
-        poses = [p for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
-        written = [p for g in js.grasps if (p := grasp_pose(camera, depth, g)) is not None]
+        poses = [p for g in candidates if (p := grasp_pose(loaded.view, g, scene.trial)) is not None]
+        written = [p for g in js.grasps if (p := grasp_pose(loaded.view, g, scene.trial)) is not None]
         line = f"  {js.name:28s} {len(poses):4d} candidates {len(written):4d} written |"
         for n in names:
             t = tallies[n]

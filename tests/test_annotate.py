@@ -10,7 +10,7 @@ from jacquard.annotate.dedup import deduplicate
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
 from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
-from jacquard.grasp import Grasp
+from jacquard.grasp import DepthView, Grasp
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import Scene
@@ -34,14 +34,15 @@ def box_scene():
 
 def _config(batch: int) -> AnnotationConfig:
     return AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=40, batch=batch,
-                            min_new_positions=2, stale_chunks=2)
+                            min_new_positions=2, stale_chunks=2, min_positions=0)  # no top-up
 
 
 def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tuple]:
     """Pass 1 as first written: every candidate of a chunk simulated, then dedup over all successes."""
     obj, pose, camera, depth, mask, gen = box_scene
     candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(5))
-    located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+    view = DepthView(camera, depth)
+    located = [(g, p) for g in candidates if (p := grasp_pose(view, g, gen.trial)) is not None]
     good: list[Grasp] = []
     kept: list[Grasp] = []
     stale = 0
@@ -88,10 +89,10 @@ def test_a_scene_without_positions_is_never_stale(box_scene) -> None:
     off as having no grasp although it had one among its candidates)."""
     obj, pose, camera, depth, mask, gen = box_scene
     config = AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=1, batch=1,
-                              min_new_positions=2, stale_chunks=1)
+                              min_new_positions=2, stale_chunks=1, min_positions=0)  # no top-up
     for seed in range(10, 60):  # a candidate order whose first candidate fails
         candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(seed))
-        located = [p for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+        located = [p for g in candidates if (p := grasp_pose(DepthView(camera, depth), g, gen.trial)) is not None]
         outcomes = run_trials(SceneState(obj, pose), located, physics=gen.physics, gripper=gen.gripper,
                               trial=gen.trial, jaw=0.02)
         first = next(i for i, r in enumerate(outcomes) if r.success)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
+from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +15,14 @@ import pytest
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp, angle_difference
 from jacquard.learn.baseline import mask_baseline
-from jacquard.learn.evaluate import EvalData, evaluate_predictions, paired
+from jacquard.learn.evaluate import (
+    DISAGREEMENT_KEYS,
+    EvalData,
+    disagreement,
+    evaluate_predictions,
+    paired,
+    pooled_proportion,
+)
 from jacquard.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
 
 from .test_generate_sgt import run_cli, small_config
@@ -104,6 +114,12 @@ def test_evaluation_of_a_gg_cnn_format_file(generated, tmp_path):
     assert sum(sp[k] for k in ("both", "only_predictions", "only_baseline", "neither")) == 4
     assert sp["both"] + sp["only_predictions"] == round(4 * figures["sgt_accuracy"])
     assert sorted(p.name for p in (tmp_path / "show").iterdir()) == sorted(f"{n}.png" for n in data.names())
+    # Every prediction is rect-correct: each SGT failure is a rect-correct one, no SGT success rect-wrong.
+    fails = figures["rect_correct_sgt_failures"]
+    assert fails["of"] == 4 and fails["count"] == 4 - sp["both"] - sp["only_predictions"]
+    assert sum(fails["reasons"].values()) == fails["count"]
+    assert figures["sgt_successes_rect_wrong"]["count"] == 0
+    assert figures["baseline_rect_correct_sgt_failures"]["of"] == rp["both"]
 
     shifted = peer_file(data, tmp_path / "shifted.txt", shift=40.0)
     r = run_cli("evaluate", "--predictions", str(shifted), "--data", str(generated), "--json",
@@ -111,6 +127,7 @@ def test_evaluation_of_a_gg_cnn_format_file(generated, tmp_path):
     assert r.returncode == 0, r.stderr
     figures = json.loads(r.stdout)
     assert figures["rect_accuracy"] == 0.0 and figures["sgt_accuracy"] is None
+    assert all(figures[k] is None for k in DISAGREEMENT_KEYS)  # no SGT: no disagreement either
     # The baseline does not depend on the predictions.
     assert figures["baseline_rect_accuracy"] is not None
 
@@ -136,6 +153,102 @@ def test_rescaled_predictions_equal_predictions_in_image_pixels(generated, tmp_p
     a = evaluate_predictions(data, scaled, "rect").to_dict()
     b = evaluate_predictions(data, direct, "rect").to_dict()
     assert a["rect_correct"] == b["rect_correct"]
+
+
+def outcome(scene: str, success: bool, reason: str, judged: bool = True):
+    from jacquard.sgt import SGTOutcome
+
+    return SGTOutcome(Prediction(scene, Grasp(1, 1, 0, 5, 2), 0), success, reason, 0.0, judged)
+
+
+def test_disagreement_counts_judged_trials_by_reason():
+    rect = {"a": True, "b": True, "c": True, "d": True, "e": False, "f": False, "g": True, "h": False}
+    outcomes = [outcome("a", False, "rejected_collision"), outcome("b", False, "dropped"),
+                outcome("c", False, "rejected_collision"), outcome("d", True, "success"),
+                outcome("e", True, "success"), outcome("f", False, "not_lifted"),
+                outcome("g", False, "scene_not_rebuilt", judged=False),  # not a trial: in neither
+                outcome("h", False, "unknown_scene", judged=False)]
+    d = disagreement(rect, outcomes)
+    assert d["rect_correct_sgt_failures"] == {"count": 3, "of": 4, "share": 0.75,
+                                              "reasons": {"dropped": 1, "rejected_collision": 2}}
+    assert d["sgt_successes_rect_wrong"] == {"count": 1, "of": 2, "share": 0.5}
+    assert disagreement(rect, outcomes[6:]) == dict.fromkeys(d)  # nothing judged: not computed
+    # Pooled over disjoint parts (folds): counts and reasons add up, the share is of the sums.
+    other = disagreement({"x": True, "y": True},
+                         [outcome("x", False, "dropped"), outcome("y", True, "success")])
+    both = pooled_proportion([d["rect_correct_sgt_failures"], None, other["rect_correct_sgt_failures"]])
+    assert both == {"count": 4, "of": 6, "share": 4 / 6, "reasons": {"dropped": 2, "rejected_collision": 2}}
+    assert pooled_proportion([d["sgt_successes_rect_wrong"], other["sgt_successes_rect_wrong"]]) == {
+        "count": 1, "of": 3, "share": 1 / 3}
+    assert pooled_proportion([None, None]) is None
+
+
+def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
+    """Known cases on real trials: a rectangle narrowed to 0.4 of a label's opening is rect-correct
+    (IoU 0.4) but the trial rejects it (the fingers open inside the object; which rejection is the
+    trial's business); one with a tenth of the jaw is rect-wrong but the same trial as the label's;
+    one 40 px off the object is wrong by both."""
+    from rich.console import Console
+
+    from jacquard.progress import print_evaluation
+
+    data = EvalData(generated)
+    names = data.names()
+    first = {n: data.truth(n).grasps[0] for n in names}
+    made = [replace(first[names[0]], opening=0.4 * first[names[0]].opening),
+            replace(first[names[1]], opening=0.4 * first[names[1]].opening),
+            replace(first[names[2]], jaw=0.1 * first[names[2]].jaw),
+            first[names[3]].translated(40.0, 40.0)]
+    e = evaluate_predictions(data, [Prediction(n, g, i) for i, (n, g) in enumerate(zip(names, made))], "both")
+    assert [r.correct for r in e.results] == [True, True, False, False]
+    trial = {o.prediction.scene: o for o in e.sgt.outcomes}
+    rejected = [trial[n].reason for n in names[:2]]
+    assert all(r.startswith("rejected_") for r in rejected), rejected
+    assert not trial[names[3]].success
+    figures = e.to_dict()
+    assert figures["rect_correct_sgt_failures"] == {"count": 2, "of": 2, "share": 1.0,
+                                                    "reasons": dict(sorted(Counter(rejected).items()))}
+    converse = int(trial[names[2]].success)  # the label's own trial at the smallest jaw
+    assert figures["sgt_successes_rect_wrong"] == {"count": converse, "of": converse,
+                                                   "share": 1.0 if converse else None}
+    # The baseline's, on its own rectangles: scene by scene from its results and trials.
+    base_trial = {o.prediction.scene: o for o in e.baseline_sgt.outcomes}
+    right = [r.name for r in e.results if r.baseline_correct]
+    failed = [base_trial[n].reason for n in right if not base_trial[n].success]
+    base = figures["baseline_rect_correct_sgt_failures"]
+    assert (base["count"], base["of"]) == (len(failed), len(right))
+    assert base["reasons"] == {r: failed.count(r) for r in set(failed)}
+
+    def table(figures: dict) -> dict[str, list[str]]:
+        """The printed table's rows: first cell → the predictions' and the baseline's cells."""
+        console = Console(record=True, width=250, file=io.StringIO())
+        print_evaluation(console, Console(file=io.StringIO()), "t", figures)
+        return {line.split("│")[1].strip(): [c.strip() for c in line.split("│")[2:4]]
+                for line in console.export_text().splitlines() if line.count("│") > 3}
+
+    rows = table(figures)
+    share = f"{base['share']:.2%}" if base["of"] else "n/a"
+    assert rows["rect-correct, SGT fails"] == ["2 / 2 (100.00%)", f"{base['count']} / {base['of']} ({share})"]
+    assert rows[rejected[0]][0] == f"{rejected.count(rejected[0])} ({rejected.count(rejected[0]) / 2:.2%})"
+    assert "SGT succeeds, rect-wrong" in rows
+    # Without SGT the figures are null and no row is printed.
+    rect_only = evaluate_predictions(data, [Prediction(names[0], made[0], 0)], "rect").to_dict()
+    assert all(rect_only[k] is None for k in DISAGREEMENT_KEYS)
+    assert not any("SGT fails" in k or "rect-wrong" in k for k in table(rect_only))
+
+
+def test_crossval_pools_the_disagreements_over_folds():
+    from jacquard.learn.crossval import summarise
+
+    fold = {"rect_correct_sgt_failures": {"count": 1, "of": 4, "share": 0.25, "reasons": {"dropped": 1}},
+            "sgt_successes_rect_wrong": {"count": 2, "of": 3, "share": 2 / 3},
+            "baseline_rect_correct_sgt_failures": None, "baseline_sgt_successes_rect_wrong": None}
+    s = summarise([fold, {**fold, "rect_correct_sgt_failures": {"count": 3, "of": 4, "share": 0.75,
+                                                                 "reasons": {"dropped": 1, "slipped": 2}}}])
+    assert s["rect_correct_sgt_failures"] == {"count": 4, "of": 8, "share": 0.5,
+                                              "reasons": {"dropped": 2, "slipped": 2}}
+    assert s["sgt_successes_rect_wrong"] == {"count": 4, "of": 6, "share": 4 / 6}
+    assert s["baseline_rect_correct_sgt_failures"] is None
 
 
 def test_unknown_scenes_are_left_out_and_listed(generated):
@@ -164,6 +277,7 @@ def test_real_samples_rect_only_with_the_baseline(samples_root, tmp_path):
     e = evaluate_predictions(data, preds, "both").to_dict()
     assert e["images"] == 48 and e["rect_accuracy"] == 1.0
     assert e["sgt_accuracy"] is None and e["baseline_sgt_accuracy"] is None
+    assert all(e[k] is None for k in DISAGREEMENT_KEYS)
     # GG-CNN's metric gives the baseline about 80% on these images; the exact-polygon metric agrees.
     assert 0.7 <= e["baseline_rect_accuracy"] <= 0.9
     with pytest.raises(DataError, match="SGT needs a dataset generated by jacquard"):

@@ -18,7 +18,7 @@ from jacquard.annotate.openings import (
 from jacquard.annotate.sampler import sample_candidates
 from jacquard.camera import jacquard_camera
 from jacquard.config import GripperConfig, OpeningLaw, PhysicsConfig, SamplerConfig, TrialConfig
-from jacquard.grasp import Grasp
+from jacquard.grasp import DepthView, Grasp, trial_pose
 from jacquard.sim.settle import ObjectPose
 from jacquard.sim.testing import box
 from jacquard.sim.trial import SceneState, run_trials, simulator_for
@@ -155,10 +155,11 @@ def test_opening_above_the_gripper_is_simulated_at_its_maximum_in_annotation_and
     jaw_px = 0.02 * f_over_z
     wide = [Grasp(float(uv[0]), float(uv[1]), 0.0, o * f_over_z, jaw_px) for o in (0.12, 0.30, 1.0)]
     at_max = Grasp(float(uv[0]), float(uv[1]), 0.0, (gripper.max_opening + 0.005) * f_over_z, jaw_px)
-    # Annotation: annotate.grasp_pose, then pass-1 trials with the 2 cm jaw; SGT: Grasp.to_3d, then
+    # Annotation: annotate.grasp_pose, then pass-1 trials with the 2 cm jaw; SGT: trial_pose, then
     # the trial with the jaw nearest the rectangle's. Both reach the same TrialScript.plan.
-    annotation = run_trials(scene, [grasp_pose(cam, depth, g) for g in [*wide, at_max]], jaw=0.02)
-    sgt = run_trials(scene, [g.to_3d(cam, depth) for g in [*wide, at_max]])
+    view = DepthView(cam, depth)
+    annotation = run_trials(scene, [grasp_pose(view, g, TrialConfig()) for g in [*wide, at_max]], jaw=0.02)
+    sgt = run_trials(scene, [trial_pose(view, g, TrialConfig()) for g in [*wide, at_max]])
     sim = simulator_for(scene.obj, 0.02, PhysicsConfig(), gripper, TrialConfig())
     for g in wide:
         pose = g.to_3d(cam, depth)

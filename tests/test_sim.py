@@ -234,9 +234,15 @@ def test_grasp_far_from_the_object_is_empty(cube: SceneState, cube_sim: GraspSim
     assert res.reason is Outcome.REJECTED_EMPTY and not res.success and res.steps == 0
 
 
-def test_finger_inside_the_object_is_rejected(cube: SceneState, cube_sim: GraspSimulator):
-    res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05, opening=0.02))
+def test_finger_inside_the_object_is_rejected_by_trial_definition_1(cube: SceneState):
+    v1 = TrialConfig(approach_axis="surface_normal", grasp_height="centre_pixel", guarded_approach=False)
+    res = GraspSimulator(cube.obj, 0.02, trial=v1).run(cube.pose, top_down(cube.pose, 0.05, opening=0.02))
     assert res.reason is Outcome.REJECTED_COLLISION and res.steps == 0
+
+
+def test_fingers_landing_on_the_object_stop_there_and_hold_nothing(cube: SceneState, cube_sim: GraspSimulator):
+    res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05, opening=0.02))
+    assert res.reason is Outcome.REJECTED_EMPTY and res.steps == 0
 
 
 def test_gripper_in_the_plane_is_rejected(cube: SceneState, cube_sim: GraspSimulator):
@@ -280,7 +286,7 @@ def test_box_wider_than_the_gripper_cannot_be_grasped_across_its_wide_side():
     wide = top_down(scene.pose, size[2], closing=(1, 0, 0), opening=0.12)
     narrow = top_down(scene.pose, size[2], closing=(0, 1, 0), opening=0.06)
     res_wide, res_narrow = run_trials(scene, [wide, narrow])
-    assert not res_wide.success and res_wide.reason is Outcome.REJECTED_COLLISION
+    assert not res_wide.success and res_wide.reason.rejected
     assert res_narrow.success
 
 
@@ -294,6 +300,7 @@ def _mixed_poses(pose: ObjectPose) -> list[GraspPose]:
         top_down(pose, 0.05, closing=(0.0, 1.0, 0.0), opening=0.06, jaw=0.04),
         top_down(pose, 0.05, opening=0.07, offset=(0.022, 0.0)),
         top_down(pose, 0.05, closing=(np.cos(0.6), np.sin(0.6), 0.0), opening=0.08, offset=(0.0, 0.02)),
+        GraspPose(pose.position - [0, 0, 0.025], [0, 0, 1], [1, 0, 0], 0.05, 0.02),  # starts in the plane
     ]
 
 

@@ -26,6 +26,8 @@ DOWN = (0.0, 0.0, -1.0)
 CUBE = 0.05  # side of the test cube, m
 STEEL = 8000.0  # kg/m³
 SEAT = 0.08 + 0.015 / 2  # centre height of the default bench's seat, m
+# Trial definition 1: every touch on the way in or at the grasp pose rejects.
+V1 = TrialConfig(approach_axis="surface_normal", grasp_height="centre_pixel", guarded_approach=False)
 
 
 @dataclass(frozen=True)
@@ -74,12 +76,14 @@ def bench_seat_from_the_side(grasp_depth: float = 0.02, **settings) -> Setup:
     return Setup(bench(), grasp, trial=trial, **settings)
 
 
-def bench_leg_from_inside(length: float, approach_distance: float = 0.10) -> Setup:
-    """A leg of a bench pinched across its depth, approached horizontally from under the seat."""
+def bench_leg_from_inside(length: float, approach_distance: float = 0.10, guarded: bool = False) -> Setup:
+    """A leg of a bench pinched across its depth, approached horizontally from under the seat
+    (definition 1's rejection on the way in unless ``guarded``)."""
     b = bench(length=length)
     inner = length / 2 - 0.01  # the leg's inner face
     grasp = GraspPose([inner, 0.0, 0.04], (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.04, 0.02)
-    return Setup(b, grasp, trial=TrialConfig(approach_distance=approach_distance))
+    trial = TrialConfig(approach_distance=approach_distance, guarded_approach=guarded)
+    return Setup(b, grasp, trial=trial)
 
 
 def ring_wall_from_above(max_opening: float) -> Setup:
@@ -107,11 +111,20 @@ SCENARIOS = [
         lambda: cube_from_above(),
     ),
     Scenario(
-        # Jaws 1 cm narrower than the cube: the pads are inside it at the grasp pose.
-        "finger_inside_the_cube",
-        Outcome.REJECTED_COLLISION,
+        # Jaws 1 cm narrower than the cube: the guarded approach stops the fingers on its top, and
+        # nothing is between the pads there.
+        "fingers_land_on_the_cube",
+        Outcome.REJECTED_EMPTY,
         lambda: cube_from_above(opening=0.01),
         lambda: cube_from_above(opening=CUBE),
+        Outcome.SUCCESS,
+    ),
+    Scenario(
+        # Trial definition 1 (no guarded approach): the same pads inside the cube at the grasp pose.
+        "finger_inside_the_cube",
+        Outcome.REJECTED_COLLISION,
+        lambda: cube_from_above(opening=0.01, trial=V1),
+        lambda: cube_from_above(opening=CUBE, trial=V1),
         Outcome.SUCCESS,
     ),
     Scenario(

@@ -32,7 +32,7 @@ def test_yield_figures_from_records() -> None:
     assert y["scene_yield"] == pytest.approx(2 / 6)
     assert (y["scenes_labelled"], y["scenes_attempted"]) == (2, 6)
     assert y["lines_per_labelled_scene"]["median"] == 75.0
-    assert y["positions_per_labelled_scene"] == {"q25": 15.0, "median": 20.0, "q75": 25.0}
+    assert y["positions_per_labelled_scene"] == {"q10": 12.0, "q25": 15.0, "median": 20.0, "q75": 25.0}
     assert y["objects_by_class"] == {LABELLED: 2, UNGRASPABLE: 1, FAILED: 1}
     assert y["ungraspable_at_size"] == ["c"]
     assert yield_figures([])["scene_yield"] is None

@@ -238,6 +238,33 @@ class TrialConfig(_Config):
     check_every: int = Field(
         25, gt=0, description="early-stop check period, steps (the warm start is zeroed there)"
     )
+    # How a rectangle becomes a gripper pose, and how the gripper comes in (docs/trial.md). Added with
+    # trial definition 2; records without them ran definition 1 (ADDED_SINCE_RECORDS).
+    approach_axis: Literal["vertical", "surface_normal"] = Field(
+        "vertical", description="vertical: straight down, as a top-down rectangle implies; "
+        "surface_normal: along the normal fitted to a few depth pixels at the centre (definition 1)")
+    grasp_height: Literal["rectangle_top", "centre_pixel"] = Field(
+        "rectangle_top", description="rectangle_top: the grasp plane at the highest surface seen inside "
+        "the rectangle (the top of what the fingers straddle), the fingertips grasp_depth below it; "
+        "centre_pixel: the surface at the centre pixel alone (definition 1)")
+    guarded_approach: bool = Field(
+        True, description="the open gripper comes in until a finger or the palm meets the object or "
+        "the plane, and closes from there (a force-threshold move); False: any touch on the way in or "
+        "at the grasp pose rejects the grasp (definition 1)")
+
+    ADDED_SINCE_RECORDS: ClassVar[dict[str, object]] = {
+        "approach_axis": "surface_normal", "grasp_height": "centre_pixel", "guarded_approach": False}
+
+    @classmethod
+    def from_record(cls, d: dict) -> TrialConfig:
+        """The trial of a scene record, written by this version or an earlier one."""
+        return cls.from_dict({**cls.ADDED_SINCE_RECORDS, **d})
+
+    @property
+    def definition(self) -> int:
+        """The trial definition: 1 before the gripper-like rules, 2 with any of them (docs/trial.md)."""
+        old = all(getattr(self, k) == v for k, v in self.ADDED_SINCE_RECORDS.items())
+        return 1 if old else 2
 
     @property
     def kinematic_approach(self) -> bool:
@@ -498,6 +525,14 @@ class AnnotationConfig(BaseModel):
     stale_chunks: int = Field(
         2, ge=0, description="stop pass 1 after this many stale chunks in a row (0: try every candidate)"
     )
+    min_positions: int = Field(
+        10, ge=0, description="a scene with fewer positions is never stale, and once its candidates are "
+        "tried draws `chunk` more at a time, up to max_candidates_factor × sampler.candidates in all (real "
+        "Jacquard: 10th percentile 10 positions per scene, minimum 9); a scene whose whole first draw found "
+        "no position draws no more (0: off)")
+    max_candidates_factor: int = Field(
+        4, ge=1, description="a thin scene draws at most this many × sampler.candidates candidates in all "
+        "(1: no top-up)")
     threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from jacquard.camera import Camera
+from jacquard.config import TrialConfig
 
 
 def normalize_angle(theta_deg: float) -> float:
@@ -160,18 +161,16 @@ class Grasp:
         """
         window = window if window is not None else max(1, round(camera.width / 512))
         z, normal = surface_at(camera, depth, self.x, self.y, window)
-        centre = camera.unproject(self.center, z)
-        approach = -normal
+        return self._pose_through(camera, camera.unproject(self.center, z), -normal, z)
+
+    def _pose_through(self, camera: Camera, centre: np.ndarray, approach: np.ndarray, z: float
+                      ) -> GraspPose:
+        """The pose centred at ``centre`` (camera depth ``z``) whose grasp plane passes through it
+        perpendicular to ``approach``: the closing axis and the opening from the rectangle's ends
+        mapped onto that plane."""
 
         def on_grip_plane(uv: np.ndarray) -> np.ndarray | None:
-            """Where the ray of ``uv`` meets the grasp plane; None if not in front of the camera."""
-            ray = camera.rays(uv) @ camera.rotation.T  # world direction with camera-z 1
-            origin = camera.position
-            denom = ray @ approach  # > 0 for the centre's ray: the normal faces the camera
-            if denom < 1e-9:
-                return None
-            t = ((centre - origin) @ approach) / denom
-            return origin + t * ray
+            return ray_on_plane(camera, uv, centre, approach)
 
         d = self.closing_direction
         half_o = max(self.opening / 2.0, 0.5)
@@ -186,6 +185,99 @@ class Grasp:
         opening_m = float(np.linalg.norm(b - a)) * self.opening / (2 * half_o)
         jaw_m = self.jaw * z / camera.intrinsics.fx
         return GraspPose(centre, approach, closing, opening_m, jaw_m)
+
+
+def ray_on_plane(camera: Camera, uv: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray | None:
+    """Where the camera ray of pixel ``uv`` meets the plane through ``point`` perpendicular to
+    ``normal`` (pointing away from the camera); None if not in front of the camera."""
+    ray = camera.rays(uv) @ camera.rotation.T  # world direction with camera-z 1
+    denom = ray @ normal
+    if denom < 1e-9:
+        return None
+    origin = camera.position
+    return origin + (((point - origin) @ normal) / denom) * ray
+
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+class DepthView:
+    """A depth image seen through its camera: what turning rectangles into poses reads.
+
+    The world points of its pixels are computed once, on first use: every candidate of a scene (and
+    every prediction SGT judges on it) reads them.
+    """
+
+    def __init__(self, camera: Camera, depth: np.ndarray) -> None:
+        self.camera = camera
+        self.depth = depth
+        self._points: np.ndarray | None = None
+        self._heights: np.ndarray | None = None
+
+    @property
+    def points(self) -> np.ndarray:
+        """World points (H, W, 3) of the pixels, NaN where the depth is invalid."""
+        if self._points is None:
+            self._points = self.camera.depth_to_points(self.depth)
+        return self._points
+
+    @property
+    def heights(self) -> np.ndarray:
+        """World z (H, W) of the pixels, NaN where the depth is invalid."""
+        if self._heights is None:
+            self._heights = np.ascontiguousarray(self.points[..., 2])
+        return self._heights
+
+    def highest_under(self, grasp: Grasp, up: np.ndarray) -> np.ndarray | None:
+        """The valid world point farthest along ``up`` among the pixels whose centres lie inside the
+        rectangle (at least its centre pixel's half-pixel neighbourhood); None if there is none."""
+        h, w = self.depth.shape
+        k = grasp.corners()
+        lo = np.clip(np.floor(k.min(axis=0) - 0.5), 0, [w - 1, h - 1]).astype(int)
+        hi = np.clip(np.ceil(k.max(axis=0) + 0.5), 0, [w - 1, h - 1]).astype(int)
+        vv, uu = np.ogrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+        du, dv = uu - grasp.x, vv - grasp.y
+        c, j = grasp.closing_direction, grasp.jaw_direction
+        inside = (np.abs(du * c[0] + dv * c[1]) <= max(grasp.opening / 2, 0.5)) & (
+            np.abs(du * j[0] + dv * j[1]) <= max(grasp.jaw / 2, 0.5))
+        pts = self.points[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+        if up[0] == 0.0 and up[1] == 0.0 and up[2] > 0:  # straight up: the heights, contiguous
+            score = self.heights[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+        else:
+            score = pts[..., 0] * up[0] + pts[..., 1] * up[1] + pts[..., 2] * up[2]
+        score = np.where(inside & np.isfinite(score), score, -np.inf)
+        best = np.unravel_index(int(np.argmax(score)), score.shape)
+        return None if score[best] == -np.inf else pts[best]
+
+
+def trial_pose(view: DepthView, grasp: Grasp, trial: TrialConfig) -> GraspPose:
+    """The gripper pose the trial tries for this rectangle: annotation and SGT both call this.
+
+    ``trial.approach_axis`` gives the approach (straight down, or the inward surface normal at the
+    centre); ``trial.grasp_height`` the grasp plane, perpendicular to it: through the surface point
+    at the centre pixel, or through the highest point seen inside the rectangle along the approach
+    (the top of what the fingers straddle, so a centre moved a pixel across an edge keeps its
+    height). Raises ValueError where the rectangle has no pose (centre outside the image, no depth).
+    """
+    camera, depth = view.camera, view.depth
+    if trial.approach_axis == "surface_normal" and trial.grasp_height == "centre_pixel":
+        return grasp.to_3d(camera, depth)
+    window = max(1, round(camera.width / 512))
+    if trial.approach_axis == "vertical":
+        z, approach = depth_at(depth, grasp.x, grasp.y, window)[0], DOWN
+    else:
+        z, normal = surface_at(camera, depth, grasp.x, grasp.y, window)
+        approach = -normal
+    if trial.grasp_height == "centre_pixel":
+        point = camera.unproject(grasp.center, z)
+    else:
+        point = view.highest_under(grasp, -approach)
+        if point is None:
+            raise ValueError(f"no valid depth inside the rectangle at ({grasp.x:.1f}, {grasp.y:.1f})")
+    centre = ray_on_plane(camera, grasp.center, point, approach)
+    if centre is None:
+        raise ValueError("grasp plane is parallel to a camera ray")
+    return grasp._pose_through(camera, centre, approach, float(camera.world_to_cam(centre[None])[0, 2]))
 
 
 @dataclass(frozen=True)
@@ -247,15 +339,11 @@ class GraspPose:
                    d["opening"], d["jaw"])
 
 
-def surface_at(
-    camera: Camera, depth: np.ndarray, x: float, y: float, window: int = 2
-) -> tuple[float, np.ndarray]:
-    """Depth at pixel (x, y) and the unit world normal there, facing the camera.
-
-    The normal is the least-squares plane through the valid back-projected pixels of a
-    ``(2·window+1)²`` neighbourhood whose depth is close to the centre's (so that a rectangle
-    centre beside an edge does not mix the object with the table).
-    """
+def depth_at(depth: np.ndarray, x: float, y: float, window: int = 2
+             ) -> tuple[float, np.ndarray, tuple[int, int]]:
+    """Depth at pixel (x, y): its own where valid, else the median of the valid depth in its
+    ``(2·window+1)²`` neighbourhood; with that neighbourhood (``patch``, its top-left pixel).
+    Raises ValueError outside the image or with no valid depth near."""
     h, w = depth.shape
     if not (0 <= x <= w - 1 and 0 <= y <= h - 1):
         raise ValueError(f"pixel ({x:.1f}, {y:.1f}) is outside the {w}×{h} image")
@@ -267,10 +355,24 @@ def surface_at(
     if not valid.any():
         raise ValueError(f"no valid depth near pixel ({x:.1f}, {y:.1f})")
     z = float(depth[v0, u0]) if valid[v0 - lo_v, u0 - lo_u] else float(np.median(patch[valid]))
+    return z, np.where(valid, patch, np.nan), (lo_u, lo_v)
+
+
+def surface_at(
+    camera: Camera, depth: np.ndarray, x: float, y: float, window: int = 2
+) -> tuple[float, np.ndarray]:
+    """Depth at pixel (x, y) (:func:`depth_at`) and the unit world normal there, facing the camera.
+
+    The normal is the least-squares plane through the valid back-projected pixels of a
+    ``(2·window+1)²`` neighbourhood whose depth is close to the centre's (so that a rectangle
+    centre beside an edge does not mix the object with the table).
+    """
+    z, patch, (lo_u, lo_v) = depth_at(depth, x, y, window)
     # Keep neighbours on the same surface: within a few pixel footprints of the centre depth.
     tol = max(0.004, 4 * window * z / camera.intrinsics.fx)
-    keep = valid & (np.abs(patch - z) < tol)
-    vv, uu = np.mgrid[lo_v:hi_v, lo_u:hi_u]
+    with np.errstate(invalid="ignore"):
+        keep = np.abs(patch - z) < tol
+    vv, uu = np.mgrid[lo_v : lo_v + patch.shape[0], lo_u : lo_u + patch.shape[1]]
     pts = camera.unproject(np.stack([uu[keep], vv[keep]], axis=-1).astype(float), patch[keep])
     view = camera.position - camera.unproject(np.array([x, y]), z)
     view /= np.linalg.norm(view)

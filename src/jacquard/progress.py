@@ -22,7 +22,7 @@ from rich.table import Table
 
 from jacquard.pipeline.failures import BUG, CRASHED, MAX_CRASHES, TIMEOUT, RunStopped
 from jacquard.pipeline.outcome import GenerateSummary, SceneOutcome
-from jacquard.yields import comparison_rows, yield_figures
+from jacquard.yields import comparison_rows, label_count_rows, yield_figures
 
 
 @contextmanager
@@ -56,14 +56,19 @@ def generation_progress(console: Console) -> Iterator[tuple[Callable[[int, int],
         yield on_plan, on_scene
 
 
-def print_yield(console: Console, figures: dict) -> None:
-    """Yield and label counts beside real Jacquard's; the objects that got no grasp at their size."""
-    t = Table(title="yield")
+def print_comparison(console: Console, title: str, rows: list[tuple[str, str, str]]) -> None:
+    """A (figure, this dataset, real Jacquard) table."""
+    t = Table(title=title)
     for name in ("figure", "this dataset", "real Jacquard"):
         t.add_column(name, justify="right" if name != "figure" else "left")
-    for row in comparison_rows(figures):
+    for row in rows:
         t.add_row(*row)
     console.print(t)
+
+
+def print_yield(console: Console, figures: dict) -> None:
+    """Yield and label counts beside real Jacquard's; the objects that got no grasp at their size."""
+    print_comparison(console, "yield", comparison_rows(figures))
     if figures["ungraspable_at_size"]:
         names = figures["ungraspable_at_size"]
         console.print(f"ungraspable at their size ({len(names)}): {', '.join(names[:20])}"
@@ -161,6 +166,8 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
         t.add_row("SGT (simulated grasp trials)", percent(figures["sgt_accuracy"]),
                   percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]),
                   _paired(figures.get("sgt_paired")))
+    for label, ours, base in _disagreement_rows(figures):
+        t.add_row(label, ours, base, "", "")
     console.print(t)
     if figures["sgt_unjudged"]:
         err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
@@ -174,6 +181,35 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
 def _paired(p: dict | None) -> str:
     """``only predictions / only baseline (sign test p)``, e.g. ``12 / 3 (p 0.035)``."""
     return "n/a" if p is None else f"{p['only_predictions']} / {p['only_baseline']} (p {p['p_value']:.2g})"
+
+
+DISAGREEMENT_LABELS = {"rect_correct_sgt_failures": "rect-correct, SGT fails",
+                       "sgt_successes_rect_wrong": "SGT succeeds, rect-wrong"}
+
+
+def _disagreement_rows(figures: dict) -> list[tuple[str, str, str]]:
+    """(label, predictions, baseline) per disagreement of the two metrics, then one per SGT reason
+    (``  rejected_collision``: count and share of the rect-correct ones); none where not computed."""
+    rows = []
+    for key, label in DISAGREEMENT_LABELS.items():
+        ours, base = figures.get(key), figures.get(f"baseline_{key}")
+        if ours is None and base is None:
+            continue
+        rows.append((label, _proportion(ours), _proportion(base)))
+        counts = Counter((ours or {}).get("reasons", {})) + Counter((base or {}).get("reasons", {}))
+        for reason, _ in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
+            rows.append((f"  {reason}", _proportion(ours, reason), _proportion(base, reason)))
+    return rows
+
+
+def _proportion(p: dict | None, reason: str | None = None) -> str:
+    """``count / of (share)``, e.g. ``3 / 12 (25.00%)``; with ``reason``, that reason's count and share."""
+    if p is None:
+        return "n/a"
+    if reason is None:
+        return f"{p['count']} / {p['of']} ({percent(p['share'])})"
+    n = p["reasons"].get(reason, 0)
+    return f"{n} ({percent(n / p['of'] if p['of'] else None)})"
 
 
 def print_crossval(console: Console, title: str, result) -> None:
@@ -196,6 +232,9 @@ def print_crossval(console: Console, title: str, result) -> None:
         if result.summary.get(key):
             console.print(f"{metric}, all folds' images: only predictions / only baseline right "
                           f"{_paired(result.summary[key])}", highlight=False)
+    for label, ours, base in _disagreement_rows(result.summary):
+        what = f"{label}:" if label.startswith(" ") else f"{label}, all folds' images:"
+        console.print(f"{what} predictions {ours}, mask baseline {base}", highlight=False)
 
 
 def print_dataset_stats(console: Console, s: dict) -> None:
@@ -265,3 +304,6 @@ def print_size_and_yield(console: Console, s: dict) -> None:
         console.print(t)
     if s["yield"]:
         print_yield(console, s["yield"])
+    elif s["lines_per_labelled_scene"]:  # no manifest (real Jacquard, say): the label counts of the files
+        print_comparison(console, "labels per labelled scene",
+                         label_count_rows(s["lines_per_labelled_scene"], s["positions_per_labelled_scene"]))

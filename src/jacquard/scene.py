@@ -13,7 +13,9 @@ Schema version 2, keys:
 ``hull_hash``, ``longest_side``, ``size`` (the size law, redraws, whether it fits the gripper),
 ``graspable_width_m``, ``decomposition`` (method, fallback), ``scale``, ``mass``, ``inertia``),
 ``pose`` (com position and quaternion w, x, y, z), ``camera`` (``Camera.to_dict``), ``physics``,
-``gripper``, ``trial``, ``settle``, ``annotation`` (configurations as dicts), ``plane_texture``
+``gripper``, ``trial``, ``settle``, ``annotation`` (configurations as dicts; a ``trial`` written
+before a setting existed is read with the value it ran with, ``TrialConfig.from_record``),
+``trial_definition`` (1 or 2, what ``trial`` amounts to: docs/trial.md; informative), ``plane_texture``
 (rotation in degrees and offset in metres of the table texture, for the renderer), ``settling``
 (how the drop came to rest: simulated time, steps, whether damping was needed and from when), ``seeds``,
 ``versions`` (package versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it
@@ -117,6 +119,7 @@ class SceneRecord:
             "physics": self.physics.to_dict(),
             "gripper": self.gripper.to_dict(),
             "trial": self.trial.to_dict(),
+            "trial_definition": self.trial.definition,
             "settle": self.settle.to_dict(),
             "annotation": self.annotation,
             "plane_texture": self.plane_texture,
@@ -146,7 +149,7 @@ class SceneRecord:
                 camera=Camera.from_dict(d["camera"]),
                 physics=PhysicsConfig.from_record(d["physics"]),
                 gripper=GripperConfig.from_dict(d["gripper"]),
-                trial=TrialConfig.from_dict(d["trial"]),
+                trial=TrialConfig.from_record(d["trial"]),
                 settle=SettleConfig.from_dict(d["settle"]),
                 annotation=d.get("annotation", {}),
                 plane_texture=d.get("plane_texture", {}),

@@ -14,7 +14,7 @@ from jacquard.grasp import angle_differences
 from jacquard.masks import mask_axes
 from jacquard.pipeline.card import read_card
 from jacquard.pipeline.manifest import read_manifest
-from jacquard.yields import REAL_JACQUARD, spread, yield_figures
+from jacquard.yields import REAL_JACQUARD, label_counts, spread, yield_figures
 
 NOMINAL_JAWS_CM = (1.0, 2.0, 3.0, 4.0, 6.0)
 OPENING_BINS_PX = (0, 25, 50, 75, 100, 150, 200, 300, np.inf)
@@ -168,6 +168,7 @@ def dataset_stats(root: str | Path) -> dict:
         min(NOMINAL_JAWS_CM, key=lambda n, v=v: abs(n - v)) for v in gather("jaws_cm")
     )
     positions = [s["positions"] for s in per_scene]
+    labelled = [s for s in per_scene if s["grasps"]]
     sizes: dict[str, list[tuple[float, float]]] = {}
     for st in per_scene:
         if "object_size_cm" in st:
@@ -181,6 +182,9 @@ def dataset_stats(root: str | Path) -> dict:
         "grasps": sum(s["grasps"] for s in per_scene),
         "positions": sum(positions),
         "positions_per_scene_median": float(np.median(positions)) if positions else 0.0,
+        # From the files, so real datasets have them too (the yield needs a manifest).
+        "lines_per_labelled_scene": label_counts(s["grasps"] for s in labelled),
+        "positions_per_labelled_scene": label_counts(s["positions"] for s in labelled),
         "near_pairs_per_position": (sum(s.get("near_pairs", 0) for s in per_scene) / sum(positions)
                                     if sum(positions) else None),
         "variants_per_position_mean": float(np.mean(gather("variants"))) if gather("variants") else 0.0,

@@ -2,12 +2,13 @@
 
 Self-consistency is by construction: every trial starts from exactly what SGT will later read — the
 rectangle as written (5 decimals), the depth image as written (float32), the same
-``Grasp.to_3d`` and the object at its recorded pose — so a grasp written as good succeeds again
+``trial_pose`` and the object at its recorded pose — so a grasp written as good succeeds again
 when SGT re-simulates it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -16,10 +17,8 @@ import numpy as np
 from jacquard.annotate.dedup import KeptGrasps
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
-from jacquard.config import (
-    AnnotationConfig,
-)
-from jacquard.grasp import Grasp, GraspPose
+from jacquard.config import AnnotationConfig, TrialConfig
+from jacquard.grasp import DepthView, Grasp, GraspPose, trial_pose
 from jacquard.scene import Scene
 from jacquard.sim.trial import run_trials
 
@@ -37,10 +36,10 @@ class Annotation:
         return [{**p.to_dict(), "jaw_size": j} for p, j in zip(self.poses, self.jaws_m, strict=True)]
 
 
-def grasp_pose(camera: Camera, depth: np.ndarray, grasp: Grasp) -> GraspPose | None:
+def grasp_pose(view: DepthView, grasp: Grasp, trial: TrialConfig) -> GraspPose | None:
     """The 3D pose SGT will compute for this rectangle, or None where it has none (no depth)."""
     try:
-        return grasp.to_3d(camera, depth)
+        return trial_pose(view, grasp, trial)
     except ValueError:
         return None
 
@@ -48,6 +47,47 @@ def grasp_pose(camera: Camera, depth: np.ndarray, grasp: Grasp) -> GraspPose | N
 def jaw_pixels(camera: Camera, pose: GraspPose, jaw_m: float) -> float:
     """Rectangle height (px) of a jaw size at this pose: the projected jaw axis, 5 decimals."""
     return round(replace(pose, jaw=jaw_m).to_image(camera).jaw, 5)
+
+
+def top_up_sizes(config: AnnotationConfig) -> list[int]:
+    """The draws a thin scene may add after its first one: ``chunk`` candidates each, up to
+    ``max_candidates_factor`` × ``sampler.candidates`` in all (none where ``min_positions`` is 0)."""
+    if not config.min_positions:
+        return []
+    extra = (config.max_candidates_factor - 1) * config.sampler.candidates
+    return [min(config.chunk, extra - n) for n in range(0, extra, config.chunk)]
+
+
+class SceneCandidates:
+    """A scene's candidates in trial order, with their poses: the first draw, then top-up draws.
+
+    ``draw(n)`` draws ``n`` candidates from the scene's one rng stream, so the same seed gives the
+    same candidates, and a scene that never tops up draws exactly what it drew before top-ups
+    existed; ``locate`` gives a candidate's row and pose (None: it has none and is never tried).
+    """
+
+    def __init__(self, draw: Callable[[int], list[Grasp]],
+                 locate: Callable[[Grasp], tuple[Grasp, GraspPose] | None],
+                 config: AnnotationConfig) -> None:
+        self._draw_n, self._locate = draw, locate
+        self._sizes = top_up_sizes(config)
+        self.drawn = self.top_up_candidates = self.top_ups = 0
+        self.located: list[tuple[Grasp, GraspPose]] = []
+        self._draw(config.sampler.candidates)
+
+    def _draw(self, n: int) -> int:
+        grasps = self._draw_n(n)
+        self.drawn += len(grasps)
+        self.located += [found for g in grasps if (found := self._locate(g)) is not None]
+        return len(grasps)
+
+    def top_up(self) -> bool:
+        """Draw the next top-up chunk; False (nothing drawn) once the cap is reached."""
+        if self.top_ups >= len(self._sizes):
+            return False
+        self.top_up_candidates += self._draw(self._sizes[self.top_ups])
+        self.top_ups += 1
+        return True
 
 
 def annotate_scene(scene: Scene, rng: np.random.Generator,
@@ -61,19 +101,46 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     sizes = sorted(gripper.jaw_sizes)
     first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
 
-    candidates = draw_candidates(camera, depth, mask, config.sampler, rng)
-    located = [(g, p) for g in candidates if (p := grasp_pose(camera, depth, g)) is not None]
+    def draw(n: int) -> list[Grasp]:
+        sampler = config.sampler.model_copy(update={"candidates": n})
+        return draw_candidates(camera, depth, mask, sampler, rng)
+
+    view = DepthView(camera, depth)
+
+    def row_and_pose(row: Grasp, jaw_m: float, pose: GraspPose) -> tuple[Grasp, GraspPose] | None:
+        """The row written for a jaw size at ``pose`` (its height there) and the pose SGT computes
+        from that very row, which is what the trial tries (the grasp plane can depend on the
+        rectangle's height: ``TrialConfig.grasp_height``)."""
+        written = replace(row, jaw=jaw_pixels(camera, pose, jaw_m))
+        tried = grasp_pose(view, written, trial)
+        return None if tried is None else (written, tried)
+
+    def locate(g: Grasp) -> tuple[Grasp, GraspPose] | None:
+        p = grasp_pose(view, g, trial)
+        return None if p is None else row_and_pose(g, first, p)
+
+    candidates = SceneCandidates(draw, locate, config)
+    located = candidates.located  # grows in place with each top-up
     # Pass 1: candidates with the first jaw size, chunk by chunk until no new position turns up.
     # Greedy dedup in input order makes the positions of a prefix a prefix of the positions, so
     # stopping early changes only how many positions are found, never which ones come first. For
     # the same reason a candidate that duplicates a position already kept can never become one:
     # it is skipped unsimulated (this changes no label, only the cost), batch by batch.
+    # A thin scene (fewer than min_positions) is never stale: it tries all its candidates, then
+    # draws top-up chunks appended to them, one pass-1 chunk each. Appending keeps the prefix rule,
+    # and a scene that reaches min_positions stops exactly where it stopped without top-ups.
     results: list = []
     kept_grasps = KeptGrasps(config.dedup, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
-    successes = skipped = stale = 0
-    for start in range(0, len(located), config.chunk):
+    successes = skipped = stale = start = 0
+    while True:
+        if start >= len(located):
+            # A scene whose whole first draw found nothing is taken as ungraspable: no top-up.
+            if not kept or len(kept) >= config.min_positions or not candidates.top_up():
+                break
+            continue
         chunk = located[start : start + config.chunk]
+        start += len(chunk)
         before = len(kept)
         for b in range(0, len(chunk), config.batch):
             part = chunk[b : b + config.batch]
@@ -90,7 +157,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         # A scene is stale only once it has positions: one without any gets every candidate before
         # it is declared to have none (a hard object's first success may come late).
         stale = stale + 1 if kept and len(kept) - before < config.min_new_positions else 0
-        if config.stale_chunks and stale >= config.stale_chunks:
+        if config.stale_chunks and stale >= config.stale_chunks and len(kept) >= config.min_positions:
             break
     reasons: dict[str, int] = {}
     for r in results:
@@ -98,24 +165,27 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
 
     # Pass 2: each kept position with every other jaw size.
     others = [s for s in sizes if s != first]
-    tries = [(i, s) for i in range(len(kept)) for s in others]
-    results2 = run_trials(state, [replace(kept[i][1], jaw=s) for i, s in tries], physics=physics,
-                          gripper=gripper, trial=trial, nthread=config.threads) if tries else []
-    extra: dict[int, list[float]] = {}
-    for (i, s), r in zip(tries, results2, strict=True):
+    tries = [(i, s, found) for i in range(len(kept)) for s in others
+             if (found := row_and_pose(kept[i][0], s, kept[i][1])) is not None]
+    results2 = run_trials(state, [p for _, _, (_, p) in tries], physics=physics, gripper=gripper,
+                          trial=trial, nthread=config.threads) if tries else []
+    extra: dict[int, list[tuple[float, Grasp, GraspPose]]] = {}
+    for (i, s, (g, p)), r in zip(tries, results2, strict=True):
         if r.success:
-            extra.setdefault(i, []).append(s)
+            extra.setdefault(i, []).append((s, g, p))
 
     rows: list[Grasp] = []
     poses: list[GraspPose] = []
     jaws: list[float] = []
     for i, (g, p) in enumerate(kept):
-        for s in [first, *extra.get(i, [])]:
-            rows.append(replace(g, jaw=jaw_pixels(camera, p, s)))
-            poses.append(replace(p, jaw=s))
+        for s, row, pose in [(first, g, p), *extra.get(i, [])]:
+            rows.append(row)
+            poses.append(replace(pose, jaw=s))
             jaws.append(s)
     stats = {
-        "candidates": len(candidates),
+        "candidates": candidates.drawn,  # all drawn, the top-ups included
+        "top_up_chunks": candidates.top_ups,
+        "top_up_candidates": candidates.top_up_candidates,
         "located": len(located),
         "pass1_tried": len(results),
         "pass1_skipped_duplicates": skipped,

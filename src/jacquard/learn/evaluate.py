@@ -11,7 +11,11 @@ they are evaluated here the same way, in the images' own pixels:
 * the **mask baseline** (:mod:`jacquard.learn.baseline`) by both metrics on the same images;
 * the **paired comparison** with it, image by image (:func:`paired`): on how many images only the
   predictions or only the baseline are right, and the exact two-sided sign test on those, so that
-  "above the baseline" comes with how likely chance alone would give the difference.
+  "above the baseline" comes with how likely chance alone would give the difference;
+* where the two metrics **disagree** on the same predictions (:func:`disagreement`), for the predictions
+  and for the baseline: the rectangle-correct ones that SGT fails, by the trial's outcome reason, and
+  the SGT successes that the rectangle metric calls wrong; these need both metrics (``--metric both``
+  on a dataset with scene files) and count judged trials only.
 
 A prediction on a scene the dataset does not have is listed in ``unknown_scenes`` and left out of
 every accuracy. Only numpy here: torch is not needed to evaluate a file.
@@ -20,6 +24,7 @@ every accuracy. Only numpy here: torch is not needed to evaluate a file.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -146,6 +151,46 @@ def pooled(per_part: Sequence[dict | None]) -> dict | None:
     return {**out, "p_value": sign_test(out["only_predictions"], out["only_baseline"])}
 
 
+DISAGREEMENTS = ("rect_correct_sgt_failures", "sgt_successes_rect_wrong")
+DISAGREEMENT_KEYS = (*DISAGREEMENTS, *(f"baseline_{k}" for k in DISAGREEMENTS))
+
+
+def proportion(count: int, of: int, reasons: dict[str, int] | None = None) -> dict:
+    """``count`` of ``of`` and their share (None of none), with ``reasons`` (reason → count) if given."""
+    out: dict = {"count": count, "of": of, "share": count / of if of else None}
+    return out if reasons is None else {**out, "reasons": dict(sorted(reasons.items()))}
+
+
+def disagreement(rect: dict[str, bool], outcomes: Sequence) -> dict[str, dict | None]:
+    """Where the rectangle metric and SGT disagree on the same predictions, scene by scene.
+
+    ``rect``: scene → rectangle-correct; ``outcomes``: their :class:`jacquard.sgt.SGTOutcome`. Gives
+    ``rect_correct_sgt_failures`` (of the rectangle-correct predictions, those SGT fails, by outcome
+    reason: why the metric's "correct" is no grasp) and ``sgt_successes_rect_wrong`` (of the SGT
+    successes, those the rectangle metric calls wrong: grasps the labels miss). Unjudged scenes are
+    no trials and count in neither; None for both when no trial was judged.
+    """
+    both = [(rect[o.prediction.scene], o) for o in outcomes if o.judged and o.prediction.scene in rect]
+    if not both:
+        return dict.fromkeys(DISAGREEMENTS)
+    failures = Counter(o.reason for ok, o in both if ok and not o.success)
+    return {"rect_correct_sgt_failures": proportion(failures.total(), sum(ok for ok, _ in both), failures),
+            "sgt_successes_rect_wrong": proportion(sum(o.success and not ok for ok, o in both),
+                                                   sum(o.success for _, o in both))}
+
+
+def pooled_proportion(per_part: Sequence[dict | None]) -> dict | None:
+    """:func:`proportion` figures of several disjoint image sets (e.g. folds) as one."""
+    parts = [p for p in per_part if p is not None]
+    if not parts:
+        return None
+    reasons: Counter = Counter()
+    for p in parts:
+        reasons.update(p.get("reasons", {}))
+    return proportion(sum(p["count"] for p in parts), sum(p["of"] for p in parts),
+                      reasons if any("reasons" in p for p in parts) else None)
+
+
 def sign_test(a: int, b: int) -> float:
     """Exact two-sided sign test p-value of ``a`` against ``b`` discordant pairs (1.0 for none)."""
     n, k = a + b, min(a, b)
@@ -211,6 +256,19 @@ class Evaluation:
     def baseline_sgt_accuracy(self) -> float | None:
         return self._success(self.baseline_sgt)
 
+    def disagreements(self) -> dict[str, dict | None]:
+        """:func:`disagreement` of the predictions and, under ``baseline_`` keys, of the baseline on the
+        same scenes; all None unless both metrics were computed."""
+        def of(report, rect: dict[str, bool]) -> dict[str, dict | None]:
+            if self.metric != "both" or report is None:
+                return dict.fromkeys(DISAGREEMENTS)
+            return disagreement(rect, report.outcomes)
+
+        ours = of(self.sgt, {r.name: r.correct for r in self.results})
+        base = of(self.baseline_sgt, {r.name: bool(r.baseline_correct) for r in self.results
+                                      if r.baseline_correct is not None})
+        return {**ours, **{f"baseline_{k}": v for k, v in base.items()}}
+
     def to_dict(self) -> dict:
         baseline_images = sum(r.baseline is not None for r in self.results)
         out = {
@@ -228,6 +286,7 @@ class Evaluation:
             "unknown_scenes": sorted(self.unknown_scenes),
             "rect_paired": self.rect_paired,
             "sgt_paired": self.sgt_paired,
+            **self.disagreements(),
         }
         return out
 

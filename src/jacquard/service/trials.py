@@ -14,14 +14,14 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from jacquard.errors import DataError, JacquardError, SceneRebuildError, UnknownSceneError
 from jacquard.formats.jacquard import JacquardDataset, JacquardScene
-from jacquard.grasp import Grasp
+from jacquard.grasp import DepthView, Grasp, trial_pose
 from jacquard.objects.types import PreparedObject
 from jacquard.scene import Scene, SceneRecord
 from jacquard.sim.trial import run_trials
@@ -50,6 +50,10 @@ class LoadedScene:
     obj: PreparedObject
     depth: np.ndarray
     scene: Scene
+    view: DepthView = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "view", DepthView(self.record.camera, self.depth))
 
     @property
     def width(self) -> int:
@@ -110,8 +114,8 @@ def judge_grasps(loaded: LoadedScene, grasps: Sequence[Grasp], resolution: int |
     poses, tried = [], []
     for i, grasp in enumerate(grasps):
         try:
-            poses.append((grasp.resized(factor) if factor != 1.0 else grasp).to_3d(record.camera,
-                                                                                    loaded.depth))
+            poses.append(trial_pose(loaded.view, grasp.resized(factor) if factor != 1.0 else grasp,
+                                    loaded.scene.trial))
             tried.append(i)
         except ValueError:
             outcomes[i] = GraspOutcome(False, NO_SURFACE)

@@ -37,7 +37,7 @@ Outcome, decided on the object's centre of mass, always relative to its settled 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import mujoco
@@ -145,6 +145,13 @@ class Plan:
     rotation: np.ndarray  # gripper frame in world (columns x, y, z)
     half_opening: float  # pre-grasp half opening, m
     depth: float  # fingertip travel past the surface point, m
+
+    def stopped_short(self, distance: float) -> Plan:
+        """The same grasp with the gripper ``distance`` back along its approach (where a guarded
+        approach stopped)."""
+        if distance == 0.0:
+            return self
+        return replace(self, mocap_pos=self.mocap_pos - distance * self.rotation[:, 2], depth=self.depth - distance)
 
 
 class TrialScript:

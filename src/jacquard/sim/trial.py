@@ -138,8 +138,7 @@ class GraspSimulator:
         callback: Callable[[int, mujoco.MjData], None] | None = None,
     ) -> TrialResult:
         """One trial with a plain ``mj_step`` loop; ``callback(step, data)`` runs after every step."""
-        plan = self.plan(grasp)
-        rejected = self.precheck(scene, plan)
+        rejected, plan = self.precheck.admit(scene, self.plan(grasp))
         if rejected is not None:
             return TrialResult(False, rejected, 0.0, 0)
         m, d, lay = self.model, self.data, self.layout
@@ -184,7 +183,7 @@ class GraspSimulator:
         plans = [self.plan(g) for g in grasps]
         active = []
         for i, plan in enumerate(plans):
-            rejected = self.precheck(scene, plan)
+            rejected, plans[i] = self.precheck.admit(scene, plan)
             if rejected is not None:
                 results[i] = TrialResult(False, rejected, 0.0, 0)
             else:

@@ -1,0 +1,241 @@
+"""Benchmark: do our labels hold up when moved as a gripper or a detector would miss them?
+
+Run: ``python benchmarks/bench_label_robustness.py --from DATASET [--labels-per-scene 40]
+[--scenes N] [--pictures DIR] [--json OUT]``, or ``--objects SRC --out DIR [--config FILE.toml]
+[--scenes-per-object 1] [--resolution 1024]`` to generate a geometry-only dataset first (default
+settings as a new user runs them; ``--config`` for another trial).
+
+Each written grasp (up to ``--labels-per-scene`` per scene, chosen with the seed) is moved, one
+copy per set, and judged by SGT in its own scene (``jacquard.service.trials.judge_grasps``, what
+``jacquard sgt`` runs):
+
+* ``unmoved``; the centre moved 1, 2 or 4 px in a random direction; the angle turned 3° or 8°
+  (random sign); the opening scaled by ±3% or ±15%;
+* ``1px/3deg/3%``: centre uniform in a 1-px disc, angle uniform in ±3°, opening × U(0.97, 1.03);
+* ``detector``: a good detector's near-miss, centre in a 4-px disc (about 3 mm), angle ±8°, opening
+  × U(0.85, 1.15), kept only where it still passes the rectangle metric against its label;
+* ``random, mask`` / ``random, image``: random rectangles (``sample_uniform``) on the object or
+  anywhere, SGT's floor.
+
+Pixel distances are at 1024 px and scale with the image. For each set: success and outcomes by
+reason; for rejections, where (stage: ``start``, ``approach``, ``grasp pose``) and what touches
+what (``finger``/``palm`` into ``object``/``plane``), from ``Precheck.explain``. ``--pictures``
+draws typical failures: the label (blue) and its moved copy (red) on the depth image.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+import zlib
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from jacquard.annotate.sampler import sample_uniform
+from jacquard.config import SamplerConfig
+from jacquard.formats.jacquard import JacquardDataset
+from jacquard.grasp import Grasp, trial_pose
+from jacquard.metrics import is_correct
+from jacquard.service.trials import LoadedScene, judge_grasps, load_scene
+from jacquard.sim.gripper import snap_jaw
+from jacquard.sim.trial import simulator_for
+from jacquard.visualize import colorize, draw_grasps, label
+
+SETS = ("unmoved", "centre 1px", "centre 2px", "centre 4px", "angle 3deg", "angle 8deg",
+        "opening 3%", "opening 15%", "1px/3deg/3%", "detector", "random, mask", "random, image")
+TARGETS = {"unmoved": 0.995, "1px/3deg/3%": 0.97, "centre 2px": 0.95, "detector": 0.90}
+CEILINGS = {"random, mask": 0.25, "random, image": 0.01}
+
+
+def moved(g: Grasp, which: str, rng: np.random.Generator, scale: float) -> Grasp:
+    """One copy of ``g`` moved as set ``which`` says (pixel distances at 1024 px × ``scale``)."""
+    def shift(r: float) -> Grasp:
+        a = rng.uniform(0, 2 * np.pi)
+        return g.translated(r * scale * np.cos(a), r * scale * np.sin(a))
+
+    def disc(r: float) -> Grasp:
+        a, rr = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform())
+        return g.translated(rr * scale * np.cos(a), rr * scale * np.sin(a))
+
+    sign = rng.choice((-1.0, 1.0))
+    if which == "unmoved":
+        return g
+    if which.startswith("centre"):
+        return shift(float(which.split()[1][:-2]))
+    if which.startswith("angle"):
+        return replace(g, theta=g.theta + sign * float(which.split()[1][:-3]))
+    if which.startswith("opening"):
+        return replace(g, opening=g.opening * (1 + sign * float(which.split()[1][:-1]) / 100))
+    if which == "1px/3deg/3%":
+        out = disc(1.0)
+        return replace(out, theta=g.theta + rng.uniform(-3, 3), opening=g.opening * rng.uniform(0.97, 1.03))
+    if which == "detector":
+        for _ in range(20):  # a near-miss that the rectangle metric still calls correct
+            out = disc(4.0)
+            out = replace(out, theta=g.theta + rng.uniform(-8, 8), opening=g.opening * rng.uniform(0.85, 1.15))
+            if is_correct(out, [g]):
+                return out
+        return g
+    raise ValueError(which)
+
+
+@dataclass
+class Tally:
+    """Outcomes of one set: successes, reasons, and where the rejections touch."""
+
+    trials: int = 0
+    successes: int = 0
+    reasons: Counter = field(default_factory=Counter)
+    where: Counter = field(default_factory=Counter)
+    failures: list = field(default_factory=list)  # (scene, label, moved, reason) for pictures
+
+    def rate(self) -> float:
+        return self.successes / self.trials if self.trials else float("nan")
+
+
+def explain(loaded: LoadedScene, grasp: Grasp) -> str:
+    """``stage: gripper→other`` for a rejected grasp."""
+    scene = loaded.scene
+    pose = trial_pose(loaded.view, grasp, scene.trial)
+    jaw = snap_jaw(pose.jaw, tuple(sorted(scene.gripper.jaw_sizes)))
+    sim = simulator_for(scene.state.obj, jaw, scene.physics, scene.gripper, scene.trial)
+    e = sim.precheck.explain(scene.state.pose, sim.plan(pose))
+    if e["outcome"] is None:
+        return "none"
+    depth = e["penetration"] * 1000
+    band = "<0.5" if depth < 0.5 else "0.5-5" if depth < 5 else ">5"
+    return f"{e['stage']}: {e['gripper']}->{e['other']} {band} mm"
+
+
+def judge_set(loaded: LoadedScene, labels: list[Grasp], which: str, rng: np.random.Generator,
+              tally: Tally) -> None:
+    width = loaded.record.camera.width
+    scale = width / 1024
+    if which.startswith("random"):
+        on_mask = which.endswith("mask")
+        mask = np.asarray(loaded.scene.mask) if on_mask else None
+        tried = list(sample_uniform(loaded.record.camera, loaded.depth, SamplerConfig(), rng, len(labels), mask))
+        pairs = [(None, g) for g in tried]
+    else:
+        pairs = [(g, moved(g, which, rng, scale)) for g in labels]
+    outcomes = judge_grasps(loaded, [m for _, m in pairs])
+    for (g, m), o in zip(pairs, outcomes, strict=True):
+        tally.trials += 1
+        tally.successes += o.success
+        tally.reasons[o.reason] += 1
+        if o.reason.startswith("rejected"):
+            tally.where[explain(loaded, m)] += 1
+        if not o.success and g is not None and len(tally.failures) < 400:
+            tally.failures.append((loaded.name, g, m, o.reason))
+
+
+def pictures(dataset: JacquardDataset, tallies: dict[str, Tally], out: Path, per_set: int = 6) -> None:
+    """One row of crops per set: the label (blue) and the moved copy (red) on the depth image."""
+    out.mkdir(parents=True, exist_ok=True)
+    for which, t in tallies.items():
+        if which.startswith("random") or not t.failures:
+            continue
+        picked = t.failures[:: max(1, len(t.failures) // per_set)][:per_set]
+        crops = []
+        for name, g, m, reason in picked:
+            depth = dataset.scene(name).perfect_depth
+            img = colorize(np.asarray(depth))
+            img = draw_grasps(img, [g, m], colours=[(60, 140, 255), (255, 40, 40)])
+            r = int(max(g.opening, 40) * 1.2)
+            x0, y0 = int(max(0, g.x - r)), int(max(0, g.y - r))
+            crop = Image.fromarray(img[y0 : y0 + 2 * r, x0 : x0 + 2 * r]).resize((220, 220))
+            crops.append(label(crop, f"{name} {reason}"))
+        row = Image.new("RGB", (220 * len(crops), crops[0].height), "white")
+        for i, c in enumerate(crops):
+            row.paste(c, (220 * i, 0))
+        row.save(out / f"{which.replace('/', '_').replace(' ', '_').replace('%', 'pc')}.png")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--from", dest="source", type=Path, help="an existing dataset")
+    ap.add_argument("--objects", help="generate a geometry-only dataset from these objects first")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/bench-robustness"))
+    ap.add_argument("--config", help="TOML settings for that generation (e.g. another trial)")
+    ap.add_argument("--scenes-per-object", default="1")
+    ap.add_argument("--resolution", default="1024")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--labels-per-scene", type=int, default=40)
+    ap.add_argument("--scenes", type=int, default=0, help="at most this many scenes (0: all)")
+    ap.add_argument("--sets", default=";".join(SETS), help="set names separated by ';'")
+    ap.add_argument("--pictures", type=Path)
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    data = args.source
+    if data is None:
+        if not args.objects:
+            ap.error("give --from DATASET or --objects SRC")
+        data = args.out / "data"
+        cmd = [sys.executable, "-m", "jacquard.cli", "generate", "--no-render", "--objects", args.objects,
+               "--scenes-per-object", args.scenes_per_object, "--resolution", args.resolution,
+               "--seed", str(args.seed), "--out", str(data)]
+        if args.config:
+            cmd += ["--config", args.config]
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        print(r.stdout[-2500:], r.stderr[-1500:])
+        print(f"generation: {time.perf_counter() - t0:.0f} s, exit code {r.returncode}")
+    dataset = JacquardDataset(data)
+    sets = [s.strip() for s in args.sets.split(";")]
+    tallies = {s: Tally() for s in sets}
+    rng = np.random.default_rng(args.seed)
+    scenes = [s for s in dataset.scenes() if s.grasps]
+    if args.scenes:
+        scenes = scenes[: args.scenes]
+    trial_defs: Counter = Counter()
+    t0 = time.perf_counter()
+    labels_total = 0
+    for scene in scenes:
+        loaded = load_scene(dataset.root, scene)
+        trial_defs[loaded.scene.trial.definition] += 1
+        grasps = list(scene.grasps)
+        pick = rng.permutation(len(grasps))[: args.labels_per_scene]
+        labels = [grasps[i] for i in sorted(pick)]
+        labels_total += len(labels)
+        for which in sets:
+            judge_set(loaded, labels, which, np.random.default_rng([args.seed, zlib.crc32(which.encode()),
+                                                                      labels_total]),
+                      tallies[which])
+    seconds = time.perf_counter() - t0
+    print(f"\n{data}: {len(scenes)} labelled scenes, {labels_total} labels, trial definition "
+          f"{dict(trial_defs)}, {seconds:.0f} s")
+    print(f"{'set':16s} {'trials':>6s} {'success':>8s} {'target':>8s}  outcomes")
+    for which, t in tallies.items():
+        target = TARGETS.get(which)
+        ceiling = CEILINGS.get(which)
+        rate = t.rate()
+        verdict = ""
+        if target is not None:
+            verdict = f">={target:.1%} {'ok' if rate >= target else 'MISSED'}"
+        elif ceiling is not None:
+            verdict = f"<={ceiling:.0%} {'ok' if rate <= ceiling else 'MISSED'}"
+        reasons = ", ".join(f"{k} {v}" for k, v in t.reasons.most_common() if k != "success")
+        print(f"{which:16s} {t.trials:6d} {rate:8.2%} {verdict:>14s}  {reasons}")
+    print("\nwhere rejections touch (stage: gripper->other, penetration):")
+    for which, t in tallies.items():
+        if t.where and not which.startswith("random"):
+            print(f"  {which:16s} " + "; ".join(f"{k} {v}" for k, v in t.where.most_common(6)))
+    if args.pictures:
+        pictures(dataset, tallies, args.pictures)
+        print(f"pictures: {args.pictures}")
+    if args.json:
+        args.json.write_text(json.dumps({w: {"trials": t.trials, "successes": t.successes,
+                                             "rate": t.rate(), "reasons": dict(t.reasons),
+                                             "where": dict(t.where)} for w, t in tallies.items()},
+                                        indent=1))
+
+
+if __name__ == "__main__":
+    main()
