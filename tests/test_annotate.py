@@ -34,7 +34,8 @@ def box_scene():
 
 def _config(batch: int) -> AnnotationConfig:
     return AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=40, batch=batch,
-                            min_new_positions=2, stale_chunks=2, min_positions=0)  # no top-up
+                            min_new_positions=2, stale_chunks=2, min_positions=0,  # no top-up
+                            robust_moves=())  # the skipping rule alone
 
 
 def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tuple]:
@@ -103,3 +104,30 @@ def test_a_scene_without_positions_is_never_stale(box_scene) -> None:
     ann = annotate_scene(scene, np.random.default_rng(seed), config)
     assert ann.stats["pass1_tried"] == first + 1  # every candidate up to the first success …
     assert ann.stats["positions"] == 1  # … which is kept; its chunk is stale (1 < 2 new): stop
+
+
+def test_robust_labels_succeed_again_moved_and_fragile_successes_are_not_written(box_scene) -> None:
+    """With robust moves on, every written row succeeds again moved by each configured move (its
+    jaw size's share of them); the first-pass successes that did not are counted as fragile and not
+    written. Off, no robust trial runs."""
+    from jacquard.annotate.annotate import moved
+
+    obj, pose, camera, depth, mask, gen = box_scene
+    scene = Scene(obj, pose, camera, gen.physics, gen.gripper, gen.trial, given_depth=depth, given_mask=mask)
+    on = AnnotationConfig(sampler=SamplerConfig(candidates=150), min_positions=0,  # larger moves than
+                          robust_moves=((4.0, 4.0, 8.0, 1.15), (-4.0, -4.0, -8.0, 0.85)),  # the default,
+                          robust_moves_other_jaws=2)  # so that the box has fragile successes
+    off = on.model_copy(update={"robust_moves": ()})
+    robust = annotate_scene(scene, np.random.default_rng(3), on)
+    plain = annotate_scene(scene, np.random.default_rng(3), off)
+    assert plain.stats["robust_trials"] == 0 and robust.stats["robust_trials"] > 0
+    assert robust.stats["pass1_fragile"] + robust.stats["pass2_fragile"] > 0
+    assert 0 < len(robust.grasps) < len(plain.grasps)
+    view = DepthView(camera, depth)
+    scale = camera.width / 1024
+    for row, jaw in zip(robust.grasps, robust.jaws_m, strict=True):
+        n = len(on.robust_moves) if jaw == on.first_jaw_m else on.robust_moves_other_jaws
+        poses = [grasp_pose(view, moved(row, m, scale), gen.trial) for m in on.robust_moves[:n]]
+        results = run_trials(SceneState(obj, pose), poses, physics=gen.physics, gripper=gen.gripper,
+                             trial=gen.trial, jaw=jaw)
+        assert all(r.success for r in results)

@@ -511,6 +511,12 @@ class DedupConfig(BaseModel):
     opening_px: float = Field(25.0, ge=0, description="opening difference at 1024 px")
 
 
+# Robust labels (Dex-Net's idea): a grasp is a label only if it also succeeds a gripper's near-miss
+# away: 2.1 px (1.7 mm at the Jacquard camera) off diagonally, turned 4°, opened 5% more or less, each
+# way (docs/trial.md measures what they cost and buy).
+ROBUST_MOVES: tuple[tuple[float, float, float, float], ...] = ((1.5, 1.5, 4.0, 1.05), (-1.5, -1.5, -4.0, 0.95))
+
+
 class AnnotationConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -533,6 +539,12 @@ class AnnotationConfig(BaseModel):
     max_candidates_factor: int = Field(
         4, ge=1, description="a thin scene draws at most this many × sampler.candidates candidates in all "
         "(1: no top-up)")
+    robust_moves: tuple[tuple[float, float, float, float], ...] = Field(
+        ROBUST_MOVES, description="robust labels: a success is written only if the same rectangle moved by "
+        "each of these also succeeds: (px along the closing direction, px along the jaws, degrees, "
+        "opening factor), px at 1024 px and scaled with the image (docs/trial.md; empty: off)")
+    robust_moves_other_jaws: int = Field(
+        1, ge=0, description="pass 2's jaw sizes are checked with the first this many robust_moves only")
     threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")
 
 

@@ -228,6 +228,19 @@ class DepthView:
             self._heights = np.ascontiguousarray(self.points[..., 2])
         return self._heights
 
+    @property
+    def window(self) -> int:
+        """Half-size of the depth neighbourhood read at a rectangle's centre (2 px at 1024 px)."""
+        return max(1, round(self.camera.width / 512))
+
+    def has_surface(self, grasp: Grasp) -> bool:
+        """Is the rectangle's centre in the image, on valid depth (:func:`depth_at`)?"""
+        try:
+            depth_at(self.depth, grasp.x, grasp.y, self.window)
+        except ValueError:
+            return False
+        return True
+
     def highest_under(self, grasp: Grasp, up: np.ndarray) -> np.ndarray | None:
         """The valid world point farthest along ``up`` among the pixels whose centres lie inside the
         rectangle (at least its centre pixel's half-pixel neighbourhood); None if there is none."""
@@ -262,7 +275,7 @@ def trial_pose(view: DepthView, grasp: Grasp, trial: TrialConfig) -> GraspPose:
     camera, depth = view.camera, view.depth
     if trial.approach_axis == "surface_normal" and trial.grasp_height == "centre_pixel":
         return grasp.to_3d(camera, depth)
-    window = max(1, round(camera.width / 512))
+    window = view.window
     if trial.approach_axis == "vertical":
         z, approach = depth_at(depth, grasp.x, grasp.y, window)[0], DOWN
     else:

@@ -49,6 +49,15 @@ def jaw_pixels(camera: Camera, pose: GraspPose, jaw_m: float) -> float:
     return round(replace(pose, jaw=jaw_m).to_image(camera).jaw, 5)
 
 
+def moved(row: Grasp, move: tuple[float, float, float, float], scale: float) -> Grasp:
+    """``row`` moved by one robust move: (px along its closing direction, px along its jaws, degrees,
+    opening factor), pixels × ``scale``."""
+    along, across, turn, factor = move
+    shift = (row.closing_direction * along + row.jaw_direction * across) * scale
+    return replace(row, x=row.x + float(shift[0]), y=row.y + float(shift[1]), theta=row.theta + turn,
+                   opening=row.opening * factor)
+
+
 def top_up_sizes(config: AnnotationConfig) -> list[int]:
     """The draws a thin scene may add after its first one: ``chunk`` candidates each, up to
     ``max_candidates_factor`` × ``sampler.candidates`` in all (none where ``min_positions`` is 0)."""
@@ -59,26 +68,26 @@ def top_up_sizes(config: AnnotationConfig) -> list[int]:
 
 
 class SceneCandidates:
-    """A scene's candidates in trial order, with their poses: the first draw, then top-up draws.
+    """A scene's candidates in trial order: the first draw, then top-up draws.
 
     ``draw(n)`` draws ``n`` candidates from the scene's one rng stream, so the same seed gives the
     same candidates, and a scene that never tops up draws exactly what it drew before top-ups
-    existed; ``locate`` gives a candidate's row and pose (None: it has none and is never tried).
+    existed; only candidates ``on_surface`` (their centre on valid depth) are kept. Their poses are
+    computed when they are tried: most are skipped as duplicates or never reached.
     """
 
-    def __init__(self, draw: Callable[[int], list[Grasp]],
-                 locate: Callable[[Grasp], tuple[Grasp, GraspPose] | None],
+    def __init__(self, draw: Callable[[int], list[Grasp]], on_surface: Callable[[Grasp], bool],
                  config: AnnotationConfig) -> None:
-        self._draw_n, self._locate = draw, locate
+        self._draw_n, self._on_surface = draw, on_surface
         self._sizes = top_up_sizes(config)
         self.drawn = self.top_up_candidates = self.top_ups = 0
-        self.located: list[tuple[Grasp, GraspPose]] = []
+        self.located: list[Grasp] = []
         self._draw(config.sampler.candidates)
 
     def _draw(self, n: int) -> int:
         grasps = self._draw_n(n)
         self.drawn += len(grasps)
-        self.located += [found for g in grasps if (found := self._locate(g)) is not None]
+        self.located += [g for g in grasps if self._on_surface(g)]
         return len(grasps)
 
     def top_up(self) -> bool:
@@ -119,7 +128,29 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         p = grasp_pose(view, g, trial)
         return None if p is None else row_and_pose(g, first, p)
 
-    candidates = SceneCandidates(draw, locate, config)
+    scale = camera.width / 1024.0
+
+    def robust(found: list[tuple[Grasp, GraspPose]], jaw: float | None, moves: int) -> list[bool]:
+        """Which successes succeed again moved by each of the first ``moves`` robust moves (one batch
+        of trials; a move without a pose fails)."""
+        ok = [True] * len(found)
+        tried: list[tuple[int, GraspPose]] = []
+        for i, (row, pose) in enumerate(found):
+            for move in config.robust_moves[:moves]:
+                p = grasp_pose(view, moved(row, move, scale), trial)
+                if p is None:
+                    ok[i] = False
+                else:
+                    tried.append((i, replace(p, jaw=pose.jaw)))
+        out = run_trials(state, [p for _, p in tried], physics=physics, gripper=gripper, trial=trial,
+                         jaw=jaw, nthread=config.threads) if tried and moves else []
+        for (i, _), r in zip(tried, out, strict=True):
+            ok[i] = ok[i] and r.success
+        robust_trials[0] += len(tried)
+        return ok
+
+    robust_trials = [0]
+    candidates = SceneCandidates(draw, view.has_surface, config)
     located = candidates.located  # grows in place with each top-up
     # Pass 1: candidates with the first jaw size, chunk by chunk until no new position turns up.
     # Greedy dedup in input order makes the positions of a prefix a prefix of the positions, so
@@ -132,7 +163,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     results: list = []
     kept_grasps = KeptGrasps(config.dedup, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
-    successes = skipped = stale = start = 0
+    successes = skipped = stale = start = fragile = unlocated = 0
     while True:
         if start >= len(located):
             # A scene whose whole first draw found nothing is taken as ungraspable: no top-up.
@@ -144,15 +175,24 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         before = len(kept)
         for b in range(0, len(chunk), config.batch):
             part = chunk[b : b + config.batch]
-            batch = [(g, p) for g, p in part if not kept_grasps.covers(g)]
-            skipped += len(part) - len(batch)
+            fresh = [g for g in part if not kept_grasps.covers(g)]
+            skipped += len(part) - len(fresh)
+            batch = [found for g in fresh if (found := locate(g)) is not None]
+            unlocated += len(fresh) - len(batch)
             out = run_trials(state, [p for _, p in batch], physics=physics, gripper=gripper,
                              trial=trial, jaw=first, nthread=config.threads) if batch else []
             results += out
-            for (g, p), r in zip(batch, out, strict=True):
+            # Robust labels: the batch's new successes are tried again, moved (each on its own, so the
+            # positions kept still depend only on the candidates before them).
+            new = [k for k, ((g, _), r) in enumerate(zip(batch, out, strict=True))
+                   if r.success and not kept_grasps.covers(g)]
+            holds = dict(zip(new, robust([batch[k] for k in new], first, len(config.robust_moves)),
+                             strict=True))
+            for k, ((g, p), r) in enumerate(zip(batch, out, strict=True)):
                 successes += r.success
+                fragile += not holds.get(k, True)
                 # Near-duplicates go before pass 2, so they cost no more trials.
-                if r.success and kept_grasps.add(g):
+                if holds.get(k, False) and kept_grasps.add(g):
                     kept.append((g, p))
         # A scene is stale only once it has positions: one without any gets every candidate before
         # it is declared to have none (a hard object's first success may come late).
@@ -169,9 +209,11 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
              if (found := row_and_pose(kept[i][0], s, kept[i][1])) is not None]
     results2 = run_trials(state, [p for _, _, (_, p) in tries], physics=physics, gripper=gripper,
                           trial=trial, nthread=config.threads) if tries else []
+    won = [(i, s, found) for (i, s, found), r in zip(tries, results2, strict=True) if r.success]
+    holds2 = robust([found for _, _, found in won], None, config.robust_moves_other_jaws)
     extra: dict[int, list[tuple[float, Grasp, GraspPose]]] = {}
-    for (i, s, (g, p)), r in zip(tries, results2, strict=True):
-        if r.success:
+    for (i, s, (g, p)), ok in zip(won, holds2, strict=True):
+        if ok:
             extra.setdefault(i, []).append((s, g, p))
 
     rows: list[Grasp] = []
@@ -189,11 +231,15 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         "located": len(located),
         "pass1_tried": len(results),
         "pass1_skipped_duplicates": skipped,
+        "pass1_without_pose": unlocated,
         "pass1_outcomes": dict(sorted(reasons.items())),
         "pass1_successes": successes,
         "positions": len(kept),
         "pass2_trials": len(tries),
         "pass2_successes": sum(r.success for r in results2),
+        "robust_trials": robust_trials[0],
+        "pass1_fragile": fragile,
+        "pass2_fragile": len(won) - sum(holds2),
         "rows": len(rows),
         "simulated_trials": sum(r.steps > 0 for r in results) + sum(r.steps > 0 for r in results2),
     }
