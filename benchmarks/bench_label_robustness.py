@@ -47,6 +47,7 @@ from jacquard.service.trials import LoadedScene, judge_grasps, load_scene
 from jacquard.sim.gripper import snap_jaw
 from jacquard.sim.trial import simulator_for
 from jacquard.visualize import colorize, draw_grasps, label
+from real_meshes import set_of
 
 SETS = ("unmoved", "centre 1px", "centre 2px", "centre 4px", "angle 3deg", "angle 8deg",
         "opening 3%", "opening 15%", "1px/3deg/3%", "detector", "random, mask", "random, image")
@@ -79,7 +80,8 @@ def moved(g: Grasp, which: str, rng: np.random.Generator, scale: float) -> Grasp
     if which == "detector":
         for _ in range(20):  # a near-miss that the rectangle metric still calls correct
             out = disc(4.0)
-            out = replace(out, theta=g.theta + rng.uniform(-8, 8), opening=g.opening * rng.uniform(0.85, 1.15))
+            out = replace(out, theta=g.theta + rng.uniform(-8, 8),
+                          opening=g.opening * rng.uniform(0.85, 1.15))
             if is_correct(out, [g]):
                 return out
         return g
@@ -95,6 +97,13 @@ class Tally:
     reasons: Counter = field(default_factory=Counter)
     where: Counter = field(default_factory=Counter)
     failures: list = field(default_factory=list)  # (scene, label, moved, reason) for pictures
+
+    def add(self, other: Tally) -> None:
+        self.trials += other.trials
+        self.successes += other.successes
+        self.reasons.update(other.reasons)
+        self.where.update(other.where)
+        self.failures += other.failures[: max(0, 400 - len(self.failures))]
 
     def rate(self) -> float:
         return self.successes / self.trials if self.trials else float("nan")
@@ -121,7 +130,8 @@ def judge_set(loaded: LoadedScene, labels: list[Grasp], which: str, rng: np.rand
     if which.startswith("random"):
         on_mask = which.endswith("mask")
         mask = np.asarray(loaded.scene.mask) if on_mask else None
-        tried = list(sample_uniform(loaded.record.camera, loaded.depth, SamplerConfig(), rng, len(labels), mask))
+        camera = loaded.record.camera
+        tried = list(sample_uniform(camera, loaded.depth, SamplerConfig(), rng, len(labels), mask))
         pairs = [(None, g) for g in tried]
     else:
         pairs = [(g, moved(g, which, rng, scale)) for g in labels]
@@ -190,6 +200,10 @@ def main() -> None:
     dataset = JacquardDataset(data)
     sets = [s.strip() for s in args.sets.split(";")]
     tallies = {s: Tally() for s in sets}
+    # Objects of the real-mesh evaluation set are also counted by their set (old: the 27 meshes
+    # everything was tuned on; new: the ones added after), reported apart.
+    mesh_sets = set_of()
+    by_set: dict[str, dict[str, Tally]] = {}
     rng = np.random.default_rng(args.seed)
     scenes = [s for s in dataset.scenes() if s.grasps]
     if args.scenes:
@@ -200,17 +214,39 @@ def main() -> None:
     for scene in scenes:
         loaded = load_scene(dataset.root, scene)
         trial_defs[loaded.scene.trial.definition] += 1
+        group = mesh_sets.get(scene.name.split("_", 1)[1])
+        part = by_set.setdefault(group, {s: Tally() for s in sets}) if group else None
         grasps = list(scene.grasps)
         pick = rng.permutation(len(grasps))[: args.labels_per_scene]
         labels = [grasps[i] for i in sorted(pick)]
         labels_total += len(labels)
         for which in sets:
+            one = Tally()
             judge_set(loaded, labels, which, np.random.default_rng([args.seed, zlib.crc32(which.encode()),
-                                                                      labels_total]),
-                      tallies[which])
+                                                                      labels_total]), one)
+            for t in [tallies[which]] + ([part[which]] if part else []):
+                t.add(one)
     seconds = time.perf_counter() - t0
     print(f"\n{data}: {len(scenes)} labelled scenes, {labels_total} labels, trial definition "
           f"{dict(trial_defs)}, {seconds:.0f} s")
+    report(tallies)
+    for group, part in sorted(by_set.items()):
+        n = sum(1 for s in scenes if mesh_sets.get(s.name.split("_", 1)[1]) == group)
+        print(f"\nreal-mesh set {group!r} only ({n} scenes):")
+        report(part, where=False)
+    if args.pictures:
+        pictures(dataset, tallies, args.pictures)
+        print(f"pictures: {args.pictures}")
+    if args.json:
+        out = {"all": tallies, **by_set}
+        figures = {g: {w: {"trials": t.trials, "successes": t.successes, "rate": t.rate(),
+                           "reasons": dict(t.reasons), "where": dict(t.where)} for w, t in ts.items()}
+                   for g, ts in out.items()}
+        args.json.write_text(json.dumps(figures, indent=1))
+
+
+def report(tallies: dict[str, Tally], where: bool = True) -> None:
+    """One line per set: success beside its target, the outcomes; then where rejections touch."""
     print(f"{'set':16s} {'trials':>6s} {'success':>8s} {'target':>8s}  outcomes")
     for which, t in tallies.items():
         target = TARGETS.get(which)
@@ -223,18 +259,12 @@ def main() -> None:
             verdict = f"<={ceiling:.0%} {'ok' if rate <= ceiling else 'MISSED'}"
         reasons = ", ".join(f"{k} {v}" for k, v in t.reasons.most_common() if k != "success")
         print(f"{which:16s} {t.trials:6d} {rate:8.2%} {verdict:>14s}  {reasons}")
+    if not where:
+        return
     print("\nwhere rejections touch (stage: gripper->other, penetration):")
     for which, t in tallies.items():
         if t.where and not which.startswith("random"):
             print(f"  {which:16s} " + "; ".join(f"{k} {v}" for k, v in t.where.most_common(6)))
-    if args.pictures:
-        pictures(dataset, tallies, args.pictures)
-        print(f"pictures: {args.pictures}")
-    if args.json:
-        args.json.write_text(json.dumps({w: {"trials": t.trials, "successes": t.successes,
-                                             "rate": t.rate(), "reasons": dict(t.reasons),
-                                             "where": dict(t.where)} for w, t in tallies.items()},
-                                        indent=1))
 
 
 if __name__ == "__main__":

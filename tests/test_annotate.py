@@ -93,7 +93,8 @@ def test_a_scene_without_positions_is_never_stale(box_scene) -> None:
                               min_new_positions=2, stale_chunks=1, min_positions=0)  # no top-up
     for seed in range(10, 60):  # a candidate order whose first candidate fails
         candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(seed))
-        located = [p for g in candidates if (p := grasp_pose(DepthView(camera, depth), g, gen.trial)) is not None]
+        view = DepthView(camera, depth)
+        located = [p for g in candidates if (p := grasp_pose(view, g, gen.trial)) is not None]
         outcomes = run_trials(SceneState(obj, pose), located, physics=gen.physics, gripper=gen.gripper,
                               trial=gen.trial, jaw=0.02)
         first = next(i for i, r in enumerate(outcomes) if r.success)

@@ -199,7 +199,8 @@ def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
             replace(first[names[1]], opening=0.4 * first[names[1]].opening),
             replace(first[names[2]], jaw=0.1 * first[names[2]].jaw),
             first[names[3]].translated(40.0, 40.0)]
-    e = evaluate_predictions(data, [Prediction(n, g, i) for i, (n, g) in enumerate(zip(names, made))], "both")
+    preds = [Prediction(n, g, i) for i, (n, g) in enumerate(zip(names, made, strict=True))]
+    e = evaluate_predictions(data, preds, "both")
     assert [r.correct for r in e.results] == [True, True, False, False]
     trial = {o.prediction.scene: o for o in e.sgt.outcomes}
     rejected = [trial[n].reason for n in names[:2]]

@@ -240,7 +240,8 @@ def test_finger_inside_the_object_is_rejected_by_trial_definition_1(cube: SceneS
     assert res.reason is Outcome.REJECTED_COLLISION and res.steps == 0
 
 
-def test_fingers_landing_on_the_object_stop_there_and_hold_nothing(cube: SceneState, cube_sim: GraspSimulator):
+def test_fingers_landing_on_the_object_stop_there_and_hold_nothing(cube: SceneState,
+                                                                    cube_sim: GraspSimulator):
     res = cube_sim.run(cube.pose, top_down(cube.pose, 0.05, opening=0.02))
     assert res.reason is Outcome.REJECTED_EMPTY and res.steps == 0
 

@@ -113,7 +113,7 @@ def test_a_rectangle_moved_a_pixel_off_an_edge_keeps_its_grasp_height():
     off = on.translated(1.0, 0.0)  # the centre pixel on the table
     new = [trial_pose(view, g, TrialConfig()) for g in (on, off)]
     old = [trial_pose(view, g, V1) for g in (on, off)]
-    assert new[0].center[2] == pytest.approx(0.1, abs=1e-6) and new[1].center[2] == pytest.approx(0.1, abs=1e-6)
+    assert [p.center[2] for p in new] == pytest.approx([0.1, 0.1], abs=1e-6)
     assert np.linalg.norm(new[1].center - new[0].center) < 0.002  # about the pixel's footprint
     np.testing.assert_allclose(new[0].approach, DOWN)
     assert old[0].center[2] == pytest.approx(0.1, abs=1e-3) and old[1].center[2] == pytest.approx(0, abs=1e-6)
@@ -136,8 +136,8 @@ def test_an_old_trial_dataset_is_judged_with_its_own_trial(tmp_path):
     config.write_text('[trial]\napproach_axis = "surface_normal"\ngrasp_height = "centre_pixel"\n'
                       "guarded_approach = false\n")
     out = tmp_path / "data"
-    r = run_cli("generate", "--no-render", "--objects", "builtin:1", "--out", str(out), "--config", str(config),
-                *SMALL)
+    r = run_cli("generate", "--no-render", "--objects", "builtin:1", "--out", str(out),
+                "--config", str(config), *SMALL)
     assert r.returncode == 0, r.stdout + r.stderr
     for path in out.glob("*/*_scene.json"):
         info = json.loads(path.read_text())

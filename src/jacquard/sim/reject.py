@@ -108,8 +108,7 @@ class Precheck:
         outcome, admitted = self.admit(scene, plan)
         if outcome is None:
             return {"outcome": None}
-        m, d, lay = self.model, self.data, self.layout
-        d.mocap_pos[lay.mocap] = admitted.mocap_pos
+        self.data.mocap_pos[self.layout.mocap] = admitted.mocap_pos
         if outcome is Outcome.REJECTED_EMPTY:
             stage, offset = "grasp pose", 0.0
         elif self.config.guarded_approach or self.config.approach_time > 0:
@@ -141,7 +140,8 @@ class Precheck:
         """Does a hull enter the region the pads sweep when closing by at least ``min_overlap``?"""
         m, d, lay = self.model, self.data, self.layout
         need = -self.config.min_overlap
-        return any(mujoco.mj_geomDistance(m, d, lay.between_geom, h, 0.0, None) < need for h in lay.hull_geoms)
+        return any(mujoco.mj_geomDistance(m, d, lay.between_geom, h, 0.0, None) < need
+                   for h in lay.hull_geoms)
 
     def _penetration(self) -> float:
         """The deepest penetration of a finger or the palm into the plane or a hull (0 when free), m."""
@@ -153,9 +153,9 @@ class Precheck:
 
         It stops where going on would push into the object or the plane: a probe step
         (``GUARD_PROBE``) that deepens the contact by nearly the whole probe (``FACE_AHEAD``: a face
-        ahead), or past ``collision_tolerance`` (a wall grazed ever deeper). A finger sliding past a wall it touches,
-        deepening nothing, goes on, as it would on a real gripper. In free space it moves by
-        conservative advancement (steps as long as the clearance), so it never jumps over a surface.
+        ahead), or past ``collision_tolerance`` (a wall grazed ever deeper). A finger sliding past a
+        wall it touches, deepening nothing, goes on, as it would on a real gripper. In free space it
+        moves by conservative advancement (steps as long as the clearance): it never jumps a surface.
         """
         m, d, lay = self.model, self.data, self.layout
         tol = self.config.collision_tolerance

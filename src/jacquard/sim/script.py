@@ -151,7 +151,8 @@ class Plan:
         approach stopped)."""
         if distance == 0.0:
             return self
-        return replace(self, mocap_pos=self.mocap_pos - distance * self.rotation[:, 2], depth=self.depth - distance)
+        return replace(self, mocap_pos=self.mocap_pos - distance * self.rotation[:, 2],
+                       depth=self.depth - distance)
 
 
 class TrialScript:
