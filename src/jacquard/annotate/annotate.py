@@ -133,6 +133,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     def robust(found: list[tuple[Grasp, GraspPose]], jaw: float | None, moves: int) -> list[bool]:
         """Which successes succeed again moved by each of the first ``moves`` robust moves (one batch
         of trials; a move without a pose fails)."""
+        nonlocal robust_trials
         ok = [True] * len(found)
         tried: list[tuple[int, GraspPose]] = []
         for i, (row, pose) in enumerate(found):
@@ -143,13 +144,13 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
                 else:
                     tried.append((i, replace(p, jaw=pose.jaw)))
         out = run_trials(state, [p for _, p in tried], physics=physics, gripper=gripper, trial=trial,
-                         jaw=jaw, nthread=config.threads) if tried and moves else []
+                         jaw=jaw, nthread=config.threads) if tried else []
         for (i, _), r in zip(tried, out, strict=True):
             ok[i] = ok[i] and r.success
-        robust_trials[0] += len(tried)
+        robust_trials += len(tried)
         return ok
 
-    robust_trials = [0]
+    robust_trials = 0
     candidates = SceneCandidates(draw, view.has_surface, config)
     located = candidates.located  # grows in place with each top-up
     # Pass 1: candidates with the first jaw size, chunk by chunk until no new position turns up.
@@ -237,7 +238,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         "positions": len(kept),
         "pass2_trials": len(tries),
         "pass2_successes": sum(r.success for r in results2),
-        "robust_trials": robust_trials[0],
+        "robust_trials": robust_trials,
         "pass1_fragile": fragile,
         "pass2_fragile": len(won) - sum(holds2),
         "rows": len(rows),
