@@ -155,6 +155,24 @@ class SettleConfig(_Config):
 TORSIONAL_FRICTION_M = 0.2
 
 
+class FramingConfig(_Config):
+    """Moving the settled object in the table plane so that it is framed as in real Jacquard
+    (``jacquard.framing``): its mask centroid at an offset drawn from the real samples' laws."""
+
+    enabled: bool = Field(True, description="frame each settled scene, and redraw a size at which the "
+                          "object could not be framed whole (False: the object stays where it came to "
+                          "rest, at any size, as before framing existed)")
+    offset_mean: tuple[float, float] = Field(
+        (0.0540, -0.0108), description="mean mask-centroid offset from the image centre, fractions of "
+        "the image width and height (the 48 real samples)")
+    offset_std: tuple[float, float] = Field(
+        (0.0096, 0.0241), description="its standard deviation along x and y (the real samples)")
+    margin: float = Field(0.01, ge=0, lt=0.5, description="every part of the object stays this share of "
+                          "the image size inside the border")
+
+
+
+
 class GripperConfig(_Config):
     """A parallel-jaw gripper: a palm and two box fingers (geometry documented in ``sim.gripper``)."""
 
@@ -714,6 +732,7 @@ class GenerateConfig(BaseModel):
     objects: ObjectConfig = Field(default_factory=ObjectConfig)
     physics: PhysicsConfig = Field(default_factory=PhysicsConfig)
     settle: SettleConfig = Field(default_factory=SettleConfig)
+    framing: FramingConfig = Field(default_factory=FramingConfig)
     gripper: GripperConfig = Field(default_factory=GripperConfig)
     trial: TrialConfig = Field(default_factory=TrialConfig)
     annotation: AnnotationConfig = Field(default_factory=AnnotationConfig)

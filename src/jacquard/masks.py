@@ -1,7 +1,9 @@
-"""The principal axes of an object mask: where the object is and which way it lies in the image.
+"""The principal axes of an object mask: where the object is and which way it lies in the image; and
+how it is framed (its centroid's offset from the image centre, whether it reaches the border).
 
 Shared by the mask baseline (it closes along the minor axis), the grasp-spread statistics (grasp
-centres along the major axis) and the long-object benchmark. Numpy only.
+centres along the major axis), the long-object benchmark, framing (``jacquard.framing``) and the
+framing statistics. Numpy only.
 """
 
 from __future__ import annotations
@@ -44,3 +46,18 @@ def mask_axes(mask: np.ndarray) -> MaskAxes | None:
     offsets = pixels - centroid
     variances, axes = np.linalg.eigh(np.cov(offsets.T))
     return MaskAxes(centroid, offsets, variances, axes)
+
+
+def image_offset(mask: np.ndarray) -> tuple[float, float] | None:
+    """The mask's centroid minus the image centre, as fractions of the image width and height (pixel
+    centres at integers); None for an empty mask."""
+    vs, us = np.nonzero(mask)
+    if not len(us):
+        return None
+    h, w = mask.shape
+    return float((us.mean() - (w - 1) / 2) / w), float((vs.mean() - (h - 1) / 2) / h)
+
+
+def touches_border(mask: np.ndarray) -> bool:
+    """Does the object reach the image's outermost rows or columns (so it may be cut off)?"""
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())

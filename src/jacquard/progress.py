@@ -277,6 +277,21 @@ def print_dataset_stats(console: Console, s: dict) -> None:
             console.print(f"  failed: {err}", highlight=False)
 
 
+def print_framing(console: Console, ours: dict, real: dict) -> None:
+    """Where the objects sit in the image, beside the real samples (``jacquard.stats.framing_figures``)."""
+    t = Table(title="framing: the mask centroid's offset from the image centre (max of |dx|, |dy|, % of "
+                    "the image), the object's share of the image (%)")
+    for col in ("", "scenes", "on border", "offset p50", "p95", "max", "dx mean", "dy mean",
+                "share median (range)"):
+        t.add_column(col)
+    for who, f in (("this dataset", ours), ("real samples", real)):
+        lo, hi = f["object_share_pct_range"]
+        t.add_row(who, str(f["scenes"]), str(f["touching_border"]), f"{f['offset_pct_p50']:.2f}",
+                  f"{f['offset_pct_p95']:.2f}", f"{f['offset_pct_max']:.2f}", f"{f['dx_pct_mean']:+.2f}",
+                  f"{f['dy_pct_mean']:+.2f}", f"{f['object_share_pct_median']:.2f} ({lo:.2f}–{hi:.2f})")
+    console.print(t)
+
+
 def print_size_and_yield(console: Console, s: dict) -> None:
     """Object sizes and, for our datasets, the yield, each beside real Jacquard's."""
     sizes, ref = s["object_size_cm"], s["reference"]
@@ -302,6 +317,8 @@ def print_size_and_yield(console: Console, s: dict) -> None:
                     t.add_row(f"{kind}, {who}", str(f["scenes"]), f"{f['range_share_median']:.2f}",
                               f"{f['rms_ratio_median']:.2f}", short)
         console.print(t)
+    if s.get("framing"):
+        print_framing(console, s["framing"], ref["framing"])
     if s["yield"]:
         print_yield(console, s["yield"])
     elif s["lines_per_labelled_scene"]:  # no manifest (real Jacquard, say): the label counts of the files

@@ -17,7 +17,10 @@ Schema version 2, keys:
 before a setting existed is read with the value it ran with, ``TrialConfig.from_record``),
 ``trial_definition`` (1 or 2, what ``trial`` amounts to: docs/trial.md; informative), ``plane_texture``
 (rotation in degrees and offset in metres of the table texture, for the renderer), ``settling``
-(how the drop came to rest: simulated time, steps, whether damping was needed and from when), ``seeds``,
+(how the drop came to rest: simulated time, steps, whether damping was needed and from when),
+``framing`` (where the settled object was moved in the table plane to be framed as in real Jacquard:
+``shift_m``, the drawn ``target_offset`` and the share of it ``kept``, :mod:`jacquard.framing`;
+absent in records made before framing, or with it off: ``pose`` is then where it settled), ``seeds``,
 ``versions`` (package versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it
 was tried with) and ``stats`` (candidates, trials, rejections, successes).
 
@@ -88,6 +91,7 @@ class SceneRecord:
     versions: dict[str, str] = field(default_factory=package_versions)
     grasps: list[dict[str, Any]] = field(default_factory=list)
     stats: dict[str, Any] = field(default_factory=dict)
+    framing: dict[str, Any] | None = None
     version: int = SCHEMA_VERSION
 
     @staticmethod
@@ -128,6 +132,7 @@ class SceneRecord:
             "versions": self.versions,
             "grasps": self.grasps,
             "stats": self.stats,
+            **({} if self.framing is None else {"framing": self.framing}),
         }
 
     @classmethod
@@ -158,6 +163,7 @@ class SceneRecord:
                 versions=d.get("versions", {}),
                 grasps=d.get("grasps", []),
                 stats=d.get("stats", {}),
+                framing=d.get("framing"),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise DataError(path, f"invalid scene file ({type(e).__name__}: {e})") from None

@@ -11,7 +11,7 @@ import numpy as np
 from jacquard.camera import Camera
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene, dataset_camera
 from jacquard.grasp import angle_differences
-from jacquard.masks import mask_axes
+from jacquard.masks import image_offset, mask_axes, touches_border
 from jacquard.pipeline.card import read_card
 from jacquard.pipeline.manifest import read_manifest
 from jacquard.yields import REAL_JACQUARD, label_counts, spread, yield_figures
@@ -109,6 +109,24 @@ def spread_figures(per_scene: list[dict]) -> dict | None:
                           "short_span": sum(r[1] < SHORT_SPAN_SHARE for r in elongated)}}
 
 
+def framing_figures(per_scene: list[dict]) -> dict | None:
+    """How the objects are framed: scenes whose object reaches the border; the centroid's offset
+    from the image centre, ``max(|dx|, |dy|)`` in % of the image size (quantiles), and its mean
+    ``dx``, ``dy``; the object's share of the image (%). None without masks."""
+    rows = [s["framing"] for s in per_scene if "framing" in s]
+    if not rows:
+        return None
+    dx, dy = np.array([r[0] for r in rows]) * 100, np.array([r[1] for r in rows]) * 100
+    offset = np.maximum(np.abs(dx), np.abs(dy))
+    share = np.array([r[3] for r in rows]) * 100
+    p50, p95 = np.percentile(offset, [50, 95])
+    return {"scenes": len(rows), "touching_border": sum(bool(r[2]) for r in rows),
+            "offset_pct_p50": float(p50), "offset_pct_p95": float(p95), "offset_pct_max": float(offset.max()),
+            "dx_pct_mean": float(dx.mean()), "dy_pct_mean": float(dy.mean()),
+            "object_share_pct_median": float(np.median(share)),
+            "object_share_pct_range": [float(share.min()), float(share.max())]}
+
+
 def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     """Per-scene figures; depth-based ones only when the scene has the files."""
     grasps = scene.grasps if scene.has("grasps") else []
@@ -116,6 +134,11 @@ def scene_stats(scene: JacquardScene, camera: Camera | None) -> dict:
     out: dict = {"object": scene.obj_id, "grasps": len(grasps), "positions": len(groups), "jaws_cm": [],
                  "openings_px": [g.opening for g in groups], "openings_cm": [],
                  "variants": [len(g.jaws) for g in groups]}
+    if scene.has("mask"):
+        mask = scene.mask > 0
+        offset = image_offset(mask)
+        if offset is not None:
+            out["framing"] = (*offset, touches_border(mask), float(mask.mean()))
     if groups and scene.has("mask"):
         out["near_pairs"] = near_pairs(groups, scene.mask.shape[1])
     if grasps and scene.has("mask"):
@@ -197,6 +220,7 @@ def dataset_stats(root: str | Path) -> dict:
         "stereo_invalid_fraction_median": float(np.median(invalid)) if invalid else None,
         "object_size_cm": object_sizes(sizes),
         "grasp_spread": spread_figures(per_scene),
+        "framing": framing_figures(per_scene),
         "yield": yield_figures(records) if records else None,
         "reference": REAL_JACQUARD,
         "manifest": manifest_summary(records),

@@ -35,6 +35,10 @@ REAL_JACQUARD: dict[str, Any] = {
     "grasp_spread": {"all": {"scenes": 48, "range_share_median": 0.79, "rms_ratio_median": 0.99},
                      "elongated": {"scenes": 20, "range_share_median": 0.88, "rms_ratio_median": 1.0,
                                    "short_span": 0}},
+    # jacquard.stats.framing_figures on the 48 samples (offsets in % of the image size)
+    "framing": {"scenes": 48, "touching_border": 0, "offset_pct_p50": 5.55, "offset_pct_p95": 6.94,
+                "offset_pct_max": 7.84, "dx_pct_mean": 5.40, "dy_pct_mean": -1.08,
+                "object_share_pct_median": 1.95, "object_share_pct_range": [0.46, 7.88]},
 }
 LABELLED, UNGRASPABLE, FAILED = "labelled", "ungraspable_at_size", "failed"
 

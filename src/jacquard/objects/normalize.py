@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,10 +72,14 @@ class SizeDraw:
     redraws: int = 0
     fits: bool | None = None  # thin enough somewhere for the gripper (None: not checked)
     own_size: float | None = None  # the mesh's own longest side in metres, where known
+    fits_view: bool | None = None  # small enough to be framed whole (None: not checked)
 
     def to_dict(self) -> dict:
-        return {"law": self.law, "longest_side_m": self.longest_side, "redraws": self.redraws,
-                "fits_gripper": self.fits, "own_size_m": self.own_size}
+        d = {"law": self.law, "longest_side_m": self.longest_side, "redraws": self.redraws,
+             "fits_gripper": self.fits, "own_size_m": self.own_size}
+        if self.fits_view is not None:  # records made before framing have no such key
+            d["fits_view"] = self.fits_view
+        return d
 
 
 def given_size(longest_side: float) -> SizeDraw:
@@ -93,41 +98,76 @@ def draw_longest_side(rng: np.random.Generator, size_range: tuple[float, float],
     raise ValueError(f"size law {law!r} draws no random size (use one of {SIZE_LAWS})")
 
 
+def largest_fitting(fits: Callable[[float], bool], lo: float, hi: float, steps: int = 40) -> float:
+    """The largest size in ``[lo, hi]`` that ``fits`` (monotone: what fits, fits smaller too); below
+    ``lo`` where even ``lo`` does not."""
+    if fits(hi):
+        return hi
+    if not fits(lo):
+        return lo / 2
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return lo
+
+
 def draw_size(rng: np.random.Generator, rule: SizeRule, *, own_size_m: float | None,
-              min_part_width: float | None) -> SizeDraw:
+              min_part_width: float | None,
+              fits_view: Callable[[float], bool] | None = None) -> SizeDraw:
     """The longest side of one object by ``rule``.
 
     ``min_part_width`` is the object's :func:`graspable_width` at longest side 1 (None: not known,
-    no fit check). ``metric`` uses ``own_size_m`` clamped to the range (a ValueError when
-    unknown). With ``rule.gripper_fit``, a random size at which even the narrowest part is wider than
-    ``rule.fit_width`` is redrawn, at most ``rule.max_redraws`` times; then it is drawn from the law
-    restricted to the sizes that fit (what endless redrawing would give; recorded as
-    ``max_redraws + 1``). Only an object too thick even at the smallest size keeps its first draw
-    (and is then reported ungraspable at its size).
+    no fit check); ``fits_view(size)`` says whether it can be framed whole at that size (None: not
+    checked; ``jacquard.framing.view_fit``). ``metric`` uses ``own_size_m`` clamped to the range (a
+    ValueError when unknown), never redrawn. A random size that fails a check (with
+    ``rule.gripper_fit``, a size at which even the narrowest part is wider than ``rule.fit_width``;
+    one too large for the view) is redrawn, at most ``rule.max_redraws`` times; then it is drawn from
+    the law restricted to the sizes that pass (what endless redrawing would give; recorded as
+    ``max_redraws + 1``). Only an object that fails even at the smallest size keeps its first draw
+    (and is then reported ungraspable at its size, or fails to be framed).
     """
     lo, hi = rule.size_range
 
-    def fits(size: float) -> bool | None:
+    def grips(size: float) -> bool | None:
         return None if min_part_width is None else bool(min_part_width * size <= rule.fit_width)
+
+    def viewed(size: float) -> bool | None:
+        return None if fits_view is None else bool(fits_view(size))
+
+    def passes(size: float) -> bool:
+        return (not rule.gripper_fit or grips(size) is not False) and viewed(size) is not False
+
+    def made(size: float, redraws: int) -> SizeDraw:
+        return SizeDraw(size, rule.law, redraws, grips(size), own_size_m, viewed(size))
 
     if rule.law == "metric":
         if own_size_m is None:
             raise ValueError("the metric size law needs the mesh's unit (ShapeNetSem's, or --unit for "
                              "a folder of meshes)")
-        size = float(np.clip(own_size_m, lo, hi))
-        return SizeDraw(size, rule.law, 0, fits(size), own_size_m)
+        return made(float(np.clip(own_size_m, lo, hi)), 0)
     first = draw_longest_side(rng, rule.size_range, rule.law)
-    if not rule.gripper_fit or min_part_width is None or fits(first):
-        return SizeDraw(first, rule.law, 0, fits(first), own_size_m)
+    if passes(first):
+        return made(first, 0)
     for redraw in range(1, rule.max_redraws + 1):
         size = draw_longest_side(rng, rule.size_range, rule.law)
-        if fits(size):
-            return SizeDraw(size, rule.law, redraw, True, own_size_m)
-    largest = rule.fit_width / min_part_width
-    if largest >= lo:  # the law restricted to the sizes that fit: what endless redrawing would give
+        if passes(size):
+            return made(size, redraw)
+    largest = hi
+    if rule.gripper_fit and min_part_width is not None:
+        largest = min(largest, rule.fit_width / min_part_width)
+    if fits_view is not None and largest >= lo:
+        largest = largest_fitting(fits_view, lo, largest)
+    if largest >= lo:  # the law restricted to the sizes that pass: what endless redrawing would give
         size = draw_longest_side(rng, (lo, min(hi, largest)), rule.law)
-        return SizeDraw(size, rule.law, rule.max_redraws + 1, True, own_size_m)
-    return SizeDraw(first, rule.law, rule.max_redraws, False, own_size_m)
+        return made(size, rule.max_redraws + 1)
+    return made(first, rule.max_redraws)
+
+
+def footprint_and_height(vertices: np.ndarray) -> tuple[float, float]:
+    """The diagonal of the two longest bounding-box sides and the shortest side: the object's
+    footprint and height when it rests on its flattest side (what the view fit tests)."""
+    a, b, c = sorted(np.ptp(np.asarray(vertices, dtype=float), axis=0), reverse=True)
+    return float(np.hypot(a, b)), float(c)
 
 
 def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,

@@ -13,6 +13,7 @@ A spec is one of
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -27,6 +28,7 @@ from jacquard.objects.mesh import MESH_SUFFIXES, ObjectError, load_mesh
 from jacquard.objects.normalize import (
     canonical_frame,
     draw_size,
+    footprint_and_height,
     given_size,
     graspable_width,
     mass_from_size,
@@ -167,6 +169,7 @@ def prepare_object(
     config: ObjectConfig | None = None,
     *,
     longest_side: float | None = None,
+    fits_view: Callable[[float, float], bool] | None = None,
 ) -> PreparedObject:
     """Load, normalise and decompose one object.
 
@@ -186,13 +189,20 @@ def prepare_object(
     The result's frame has its origin at the centre of mass and the source's axes (ShapeNet models
     already upright); ``scale`` and ``extra["translation"]`` map the source mesh as loaded (for a
     built-in: as built at this size) to it: ``p = scale * p_source + translation``.
-    ``extra["size"]`` records how the size was drawn (law, redraws, whether it fits the gripper).
+    ``extra["size"]`` records how the size was drawn (law, redraws, whether it fits the gripper and
+    the view). ``fits_view(footprint, height)`` (metres; ``jacquard.framing.view_fit``) tells whether
+    an object resting on its flattest side can be framed whole; a drawn size at which this one could
+    not is redrawn (None: no such check).
     """
     config = config or ObjectConfig()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if ref.kind == "builtin":
+        view = None
+        if fits_view is not None and longest_side is None:  # its proportions, from a nominal build
+            nominal = load_raw(ref, NOMINAL_LONGEST_SIDE)[0].vertices
+            view = view_check(fits_view, nominal / NOMINAL_LONGEST_SIDE)
         size = given_size(longest_side) if longest_side is not None else draw_size(
-            rng, config.size_rule(), own_size_m=NOMINAL_LONGEST_SIDE, min_part_width=None)
+            rng, config.size_rule(), own_size_m=NOMINAL_LONGEST_SIDE, min_part_width=None, fits_view=view)
         width = None
         mesh, pieces = load_raw(ref, size.longest_side)
         if pieces is None:
@@ -213,8 +223,9 @@ def prepare_object(
             size = given_size(longest_side)
         else:
             try:
+                view = None if fits_view is None else view_check(fits_view, canonical.vertices)
                 size = draw_size(rng, config.size_rule(), own_size_m=source_size_m(ref, mesh, config),
-                                 min_part_width=width)
+                                 min_part_width=width, fits_view=view)
             except ValueError as exc:
                 raise ObjectError(ref.source, str(exc)) from exc
         scale, shift = factor * size.longest_side, offset * factor * size.longest_side
@@ -253,6 +264,12 @@ def prepare_object(
             "watertight": bool(mesh.is_watertight),
         },
     )
+
+
+def view_check(fits_view: Callable[[float, float], bool], vertices: np.ndarray) -> Callable[[float], bool]:
+    """``fits_view`` as a test of the longest side, for an object whose ``vertices`` have longest side 1."""
+    footprint, height = footprint_and_height(vertices)
+    return lambda size: fits_view(footprint * size, height * size)
 
 
 def source_size_m(ref: ObjectRef, mesh: trimesh.Trimesh, config: ObjectConfig) -> float | None:

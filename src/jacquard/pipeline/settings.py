@@ -11,7 +11,7 @@ In the set (``output_settings``):
 * ``seed``, ``scenes_per_object``, ``resolution``;
 * ``objects``: size law, range, unit, gripper fit, mass law, the decomposition's CoACD settings and
   simplification (``ObjectConfig``);
-* ``physics``, ``settle``, ``gripper``, ``trial``, ``annotation``: every field;
+* ``physics``, ``settle``, ``framing``, ``gripper``, ``trial``, ``annotation``: every field;
 * ``render``: ``None`` for a geometry-only dataset, else every render setting that changes pixels
   (Blender, stereo, IR, the mask check).
 

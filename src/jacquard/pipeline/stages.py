@@ -1,4 +1,4 @@
-"""One scene of a dataset: settle → ray cast → annotate → render → write.
+"""One scene of a dataset: settle → frame → ray cast → annotate → render → write.
 
 Perfect depth and mask are ray cast from the exact geometry (``jacquard.raycast``): annotation uses
 them and SGT reads them back, so labels and their re-simulation see the very same images. The
@@ -25,6 +25,7 @@ from jacquard.config import (
     GenerateConfig,
 )
 from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
+from jacquard.framing import Framing, frame_pose, view_fit
 from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.outcome import SceneOutcome, outcome_from_scene_json
@@ -42,14 +43,26 @@ def plane_texture(rng: np.random.Generator) -> dict:
 
 
 def prepare_scene_object(ref: ObjectRef, config: GenerateConfig) -> PreparedObject:
-    """An object as generation prepares it (its size and mass drawn from (seed, object))."""
-    return prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects)
+    """An object as generation prepares it (its size and mass drawn from (seed, object); with
+    framing, a size at which it could not be framed whole is redrawn)."""
+    framing = config.framing
+    fits_view = view_fit(jacquard_camera(config.resolution), framing) if framing.enabled else None
+    return prepare_object(ref, derive_seed(config.seed, ref.name, "object"), config.objects,
+                          fits_view=fits_view)
 
 
 def settle_scene(obj: PreparedObject, k: int, config: GenerateConfig) -> tuple[int, SettleResult]:
     """Scene ``k`` of an object dropped and settled as generation does: (its settle seed, the result)."""
     seed = derive_seed(config.seed, obj.name, k, "settle")
     return seed, settle(obj, seed, config.physics, config.settle)
+
+
+def frame_scene(obj: PreparedObject, k: int, pose: ObjectPose, config: GenerateConfig) -> Framing | None:
+    """Scene ``k``'s settled pose framed as real Jacquard's (None with framing off), from its own seed."""
+    if not config.framing.enabled:
+        return None
+    rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "framing"))
+    return frame_pose(obj, pose, jacquard_camera(config.resolution), config.framing, rng)
 
 
 def scene_at_rest(obj: PreparedObject, pose: ObjectPose, config: GenerateConfig) -> Scene:
@@ -87,7 +100,11 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     timing["settle"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    scene = scene_at_rest(obj, result.pose, config)
+    framing = frame_scene(obj, k, result.pose, config)
+    timing["frame"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    scene = scene_at_rest(obj, result.pose if framing is None else framing.pose, config)
     scene.depth  # noqa: B018  (ray cast now, timed as its own stage)
     timing["raycast"] = time.perf_counter() - t0
 
@@ -106,6 +123,7 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     scene.record = scene_record(obj, k, scene.pose, scene.camera, config,
                                 {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
                                 stored, annotation=config.annotation.model_dump(mode="json"),
+                                framing=None if framing is None else framing.record(),
                                 settling=result.to_dict(), grasps=ann.pose_records(), stats=ann.stats)
     images: dict[str, np.ndarray] = {}
     if config.render.enabled:
