@@ -19,6 +19,7 @@ from PIL import Image
 
 from jacquard.config import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
+from jacquard.grasp import DepthView, trial_pose
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.predictions import Prediction
@@ -148,7 +149,8 @@ def test_stored_object_is_the_annotated_one_bit_for_bit(made, monkeypatch):
     assert np.array_equal(rebuilt.visual.corner_uv, visual.corner_uv)
     assert rebuilt.visual.corner_normals is not None
     # Trials on both give the very same outcomes, to the last bit of the lift.
-    poses = [g.to_3d(record.camera, scene.perfect_depth) for g in scene.grasps]
+    view = DepthView(record.camera, scene.perfect_depth)  # the grasps as SGT turns them into poses
+    poses = [trial_pose(view, g, record.trial) for g in scene.grasps]
     runs = [run_trials(SceneState(o, record.pose), poses, physics=record.physics, gripper=record.gripper,
                        trial=record.trial) for o in (original, rebuilt)]
     outcomes = [[(r.success, r.reason, r.lift) for r in run] for run in runs]
