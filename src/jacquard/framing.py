@@ -78,7 +78,7 @@ def frame_pose(obj: PreparedObject, pose: ObjectPose, camera: Camera, config: Fr
                rng: np.random.Generator, raycaster: MeshRaycaster | None = None) -> Framing:
     """The settled ``pose`` moved in the table plane so that the object's mask centroid lands at an
     offset drawn from ``config`` (see the module docstring), shortened where the object would leave
-    the view. Raises :class:`~jacquard.errors.ObjectError` where no move frames it whole (an object
+    the view. Raises :class:`~jacquard.objects.mesh.ObjectError` where no move frames it whole (an object
     larger than the view: the size draw's view fit keeps those out)."""
     target = rng.normal(config.offset_mean, config.offset_std)
     raycaster = raycaster or MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
