@@ -33,8 +33,10 @@ def test_stats_cli_json_and_table(tiny_dataset):
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert {"objects", "scenes", "grasps", "positions"} <= set(s)
+    assert s["framing"]["scenes"] == s["scenes"] and s["framing"]["touching_border"] >= 0
     r = _cli("stats", str(tiny_dataset))
     assert r.returncode == 0 and "positions" in r.stdout and "jaw sizes" in r.stdout
+    assert "framing" in r.stdout  # the framing table, beside the real samples
 
 
 @pytest.mark.samples
