@@ -93,10 +93,10 @@ def test_a_size_too_large_for_the_view_is_redrawn_and_recorded():
         if plain.extra["size"]["longest_side_m"] > 0.75:
             break
     assert "fits_view" not in plain.extra["size"]  # framing off: the first draw, as before framing
-    size = prepare_scene_object(ref, config).extra["size"]
+    framed = prepare_scene_object(ref, config)
+    size = framed.extra["size"]
     assert size["fits_view"] is True and size["redraws"] >= 1 and size["longest_side_m"] < 0.72
-    vertices = prepare_scene_object(ref, config).mesh_vertices
-    assert fits(*footprint_and_height(vertices))
+    assert fits(*footprint_and_height(framed.mesh_vertices))
 
 
 def test_the_size_draw_redraws_until_the_view_fits():

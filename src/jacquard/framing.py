@@ -28,6 +28,7 @@ import numpy as np
 
 from jacquard.camera import Camera
 from jacquard.config import FramingConfig
+from jacquard.grasp import DOWN, ray_on_plane
 from jacquard.masks import image_offset
 from jacquard.objects.mesh import ObjectError
 from jacquard.objects.types import PreparedObject
@@ -56,22 +57,19 @@ class Framing:
         return {"shift_m": list(self.shift_m), "target_offset": list(self.target), "kept": self.kept}
 
 
-def in_view(camera: Camera, points: np.ndarray, margin: float) -> bool:
+def in_view(camera: Camera, points: np.ndarray, margin: float | np.ndarray) -> bool:
     """Do all world ``points`` project in front of the camera, at least ``margin`` × the image size
-    inside its border? (A mesh whose vertices all do lies wholly in view: the image is convex.)"""
+    inside its border (one share, or one per axis x, y)? (A mesh whose vertices all do lies wholly
+    in view: the image is convex.)"""
     uv, z = camera.project(points)
-    mx, my = margin * camera.width, margin * camera.height
-    return bool(np.all(z > 0) and np.all(uv[:, 0] >= mx) and np.all(uv[:, 0] <= camera.width - 1 - mx)
-                and np.all(uv[:, 1] >= my) and np.all(uv[:, 1] <= camera.height - 1 - my))
+    size = np.array([camera.width, camera.height], dtype=float)
+    lo = np.broadcast_to(np.asarray(margin, dtype=float), (2,)) * size
+    return bool(np.all(z > 0) and np.all(uv >= lo) and np.all(uv <= size - 1 - lo))
 
 
 def _point_at_height(camera: Camera, uv: np.ndarray, height: float) -> np.ndarray | None:
     """Where the camera ray of pixel ``uv`` meets the horizontal plane ``z = height``."""
-    ray = camera.rays(uv) @ camera.rotation.T
-    if abs(ray[2]) < 1e-12:
-        return None
-    t = (height - camera.position[2]) / ray[2]
-    return None if t <= 0 else camera.position + t * ray
+    return ray_on_plane(camera, np.asarray(uv, dtype=float), np.array([0.0, 0.0, height]), DOWN)
 
 
 def frame_pose(obj: PreparedObject, pose: ObjectPose, camera: Camera, config: FramingConfig,
@@ -151,13 +149,10 @@ def view_fit(camera: Camera, config: FramingConfig, samples: int = 90) -> Callab
     circle = np.stack([np.cos(ring), np.sin(ring), np.zeros_like(ring)], axis=1)
     ground = _point_at_height(camera, (np.array([camera.width, camera.height], float) - 1) / 2, 0.0)
     assert ground is not None
-    room = (config.margin + np.abs(np.asarray(config.offset_mean, dtype=float))) * np.array(
-        [camera.width, camera.height])
-    upper = np.array([camera.width - 1, camera.height - 1]) - room
+    room = config.margin + np.abs(np.asarray(config.offset_mean, dtype=float))
 
     def fits(footprint: float, height: float) -> bool:
         rims = [ground + circle * footprint / 2, ground + circle * footprint / 2 + [0.0, 0.0, height]]
-        uv, z = camera.project(np.concatenate(rims))
-        return bool(np.all(z > 0) and np.all(uv >= room) and np.all(uv <= upper))
+        return in_view(camera, np.concatenate(rims), room)
 
     return fits
