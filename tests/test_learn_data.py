@@ -21,6 +21,8 @@ from jacquard.learn.data import (
     INPUT_KINDS,
     GraspDataset,
     collate,
+    first_jaws,
+    label_jaw,
     list_images,
 )
 from jacquard.learn.device import pick_device
@@ -319,3 +321,21 @@ def test_cached_samples_equal_fresh_loads_across_epochs(synthetic):
             assert np.array_equal(a.grasps, b.grasps)
             images.append(a.image)
     assert not torch.equal(images[0], images[len(refs)])  # epochs differ: the cache did not freeze them
+
+
+def test_label_jaw_is_the_first_jaw_of_each_position(tmp_path):
+    """Jacquard writes a position's jaw variants as consecutive rows, the pass-1 (2 cm) jaw first: the
+    jaw a detector writes is the median of those first rows, not of every row (which the wider
+    variants would pull up) and not half the opening."""
+    rows = np.array([[10, 10, 5, 30, 20], [10, 10, 5, 30, 10], [10, 10, 5, 30, 40], [10, 10, 5, 30, 60],
+                     [20, 12, 5, 30, 20], [20, 12, 5, 30, 40], [30, 30, -5, 20, 30]], dtype=float)
+    assert first_jaws(rows).tolist() == [20.0, 20.0, 30.0]
+    for k in range(2):
+        arrays = make_scene_arrays(64, seed=k)
+        arrays["grasps"] = [Grasp(*row) for row in rows]
+        write_scene(tmp_path, "box", k, **arrays)
+    data = GraspDataset(list_images(tmp_path), "depth", size=32)
+    assert label_jaw(data) == pytest.approx(20.0 * 32 / 64 / 32)  # 10 input px of 32
+    assert np.median(rows[:, 4]) * 32 / 64 / 32 != label_jaw(data)
+    assert label_jaw(GraspDataset([], "depth", size=32)) is None
+

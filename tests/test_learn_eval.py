@@ -80,7 +80,8 @@ def test_mask_baseline_closes_across_the_minor_axis_at_the_centroid():
     assert abs(g.x - 60.0) < 0.5 and abs(g.y - 70.0) < 0.5
     assert angle_difference(g.theta, 30.0 + 90.0) < 2.0  # across the long axis
     assert g.opening == pytest.approx(1.2 * 20.0, abs=1.5)
-    assert g.jaw == pytest.approx(g.opening / 2)
+    assert g.jaw == pytest.approx(g.opening / 2)  # no pad given: GG-CNN's half the opening
+    assert mask_baseline(mask, 7.5).jaw == 7.5
     assert mask_baseline(np.zeros((8, 8), bool)) is None
 
 
@@ -135,6 +136,26 @@ def test_evaluation_of_a_gg_cnn_format_file(generated, tmp_path):
     r = run_cli("evaluate", "--predictions", str(truth_file), "--data", str(generated))
     assert r.returncode == 1
     assert "--resolution-of-predictions" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_baseline_asks_for_the_pad_the_labels_were_tried_with(generated):
+    """On a Jacquard dataset the baseline's jaw is the first-pass 2 cm pad at its centre's depth, as a
+    label position's first row writes it (not half its opening, a 5-7 cm pad on wide grasps)."""
+    from jacquard.formats.jacquard import JacquardDataset, dataset_camera
+
+    data = EvalData(generated)
+    preds = [Prediction(n, data.truth(n).grasps[0], i) for i, n in enumerate(data.names())]
+    evaluation = evaluate_predictions(data, preds, metric="rect")
+    for r in evaluation.results:
+        scene = JacquardDataset(generated).scene(r.name)
+        z = float(scene.perfect_depth[round(r.baseline.y), round(r.baseline.x)])
+        fx = dataset_camera(generated, 128).intrinsics.fx
+        assert r.baseline.jaw == pytest.approx(0.02 * fx / z)
+        assert r.baseline.jaw != pytest.approx(r.baseline.opening / 2)
+        # and the labels' own first rows are that pad at their centres
+        first = scene.grasps[0]
+        z_label = float(scene.perfect_depth[round(first.y), round(first.x)])
+        assert first.jaw == pytest.approx(0.02 * fx / z_label, rel=0.02)
 
 
 def test_rescaled_predictions_equal_predictions_in_image_pixels(generated, tmp_path):

@@ -205,6 +205,26 @@ def test_grconv_targets_round_trip_to_the_rectangle(grasp):
     assert g.opening == pytest.approx(opening, abs=1e-3) and g.jaw == pytest.approx(opening / 2, abs=1e-3)
 
 
+def test_grconv_writes_the_jaw_it_was_given():
+    """``jaw`` (a fraction of the input size, set from the training labels) is every grasp's jaw; a
+    model without it (a run trained before the option) writes half the opening, and both rebuild
+    from their configs as they were."""
+    maps = torch.from_numpy(draw_targets(np.array([[40.0, 40.0, 20.0, 50.0, 20.0]]), 128, 64.0))[None]
+    (g,) = maps_to_grasps(maps, 1, 64.0, jaw_px=9.0)[0]
+    assert g.jaw == 9.0 and g.opening == pytest.approx(50.0, abs=1e-3)
+    model = build_model("grconv", "depth", 64, jaw=0.125)
+    images = torch.zeros(2, 1, 64, 64)
+    assert all(p.jaw == pytest.approx(8.0) for p in model.predict(images))
+    rebuilt = model_from_config(model.config())
+    assert rebuilt.options["jaw"] == 0.125
+    before = {"blocks": 3, "max_opening": 0.5, "blur_sigma": 2.0}
+    old = model_from_config({**model.config(), "options": before})
+    assert "jaw" not in old.options
+    assert all(p.jaw == pytest.approx(p.opening / 2) for p in old.predict(images))
+    with pytest.raises(ValueError, match="jaw"):
+        build_model("grconv", "depth", 64, jaw=0.0)
+
+
 def test_grconv_top_k_finds_each_rectangle():
     grasps = np.array([[40.0, 40.0, 20.0, 50.0, 20.0], [90.0, 100.0, -60.0, 30.0, 14.0]])
     maps = torch.from_numpy(draw_targets(grasps, 128, 64.0))[None]

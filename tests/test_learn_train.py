@@ -123,6 +123,16 @@ def test_predict_then_jacquard_sgt_round_trip(geometry, tmp_path):
     assert a["rect_correct"] == b["rect_correct"]
     assert a["sgt_accuracy"] == b["sgt_accuracy"] == sgt["success_rate"]
     assert a["baseline_sgt_accuracy"] is not None
+    # The run writes the jaw its labels were tried with (the 2 cm first pass), not half the opening:
+    # every prediction's jaw is the one the run learnt from its training labels.
+    saved = load_run(run)
+    jaw = saved.model.options["jaw"] * 128  # a fraction of the input: in the dataset's 128 px
+    written = [float(line.split(";")[4]) for line in preds.read_text().split("\n")[1::2] if line]
+    assert written and all(w == pytest.approx(jaw * 1024 / 128, abs=0.01) for w in written)
+    from jacquard.formats.jacquard import JacquardDataset
+
+    pads = [g.jaw for s in JacquardDataset(geometry) for g in [s.grasps[0]]]
+    assert min(pads) * 0.8 < jaw < max(pads) * 1.2
 
 
 def test_crossval_two_folds_reports_mean_and_std(tiny_dataset, tmp_path):

@@ -3,7 +3,10 @@
 Every accuracy a detector reports here is printed beside this baseline on the same images, because on
 single-object scenes it is already strong: a rectangle at the mask's centroid, closing along the mask's
 minor axis (the eigenvector of the pixel covariance with the smaller eigenvalue), opening 1.2 × the
-mask's width along that axis, jaw half the opening (as GG-CNN turns a width into a rectangle).
+mask's width along that axis, and the jaw it is given: the pad the labels were tried with (the 2 cm
+of pass 1 at the centroid's depth when evaluating a Jacquard dataset, :meth:`EvalData.pad_px
+<jacquard.learn.evaluate.EvalData.pad_px>`; the model's jaw during training), else half the opening,
+as GG-CNN turns a width into a rectangle.
 
 The width is the mask's run through the centroid along the closing line
 (:func:`jacquard.annotate.openings.closing_widths`, the same measure the annotation writes openings
@@ -27,8 +30,9 @@ OPENING_PER_WIDTH = 1.2
 JAW_PER_OPENING = 0.5
 
 
-def mask_baseline(mask: np.ndarray) -> Grasp | None:
-    """The baseline grasp of one mask, in the mask's pixels; None when the mask is empty."""
+def mask_baseline(mask: np.ndarray, jaw_px: float | None = None) -> Grasp | None:
+    """The baseline grasp of one mask, in the mask's pixels, with jaw ``jaw_px`` (None: half the
+    opening); None when the mask is empty."""
     mask = np.asarray(mask, dtype=bool)
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
@@ -47,4 +51,4 @@ def mask_baseline(mask: np.ndarray) -> Grasp | None:
         along = (xs - cx) * math.cos(t) + (ys - cy) * math.sin(t)
         width = float(along.max() - along.min()) + 1.0
     opening = OPENING_PER_WIDTH * width
-    return Grasp(cx, cy, theta, opening, JAW_PER_OPENING * opening)
+    return Grasp(cx, cy, theta, opening, jaw_px if jaw_px is not None else JAW_PER_OPENING * opening)

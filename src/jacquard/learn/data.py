@@ -251,9 +251,7 @@ class GraspDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> Sample:
         if not 0 <= i < len(self.refs):
             raise IndexError(f"sample {i} of a dataset of {len(self.refs)}")
-        base = self._bases.get(i) or self._load(self.refs[i])
-        if self.cache:
-            self._bases[i] = base
+        base = self._base(i)
         rgb, depth, mask, grasps, matrix = base.rgb, base.depth, base.mask, base.grasps, None
         if self.augment is not None:
             out = self.augment.apply(self.rng(i), grasps, rgb=rgb, depth=depth, mask=mask)
@@ -266,6 +264,16 @@ class GraspDataset(torch.utils.data.Dataset):
         image = torch.from_numpy(np.ascontiguousarray(np.concatenate(parts, axis=0)))
         return Sample(image, np.array(grasps, dtype=np.float64), mask, self.refs[i], base.scale,
                       base.offset, matrix)
+
+    def labels(self, i: int) -> np.ndarray:
+        """Image ``i``'s grasps in input pixels, before augmentation."""
+        return np.array(self._base(i).grasps, dtype=np.float64)
+
+    def _base(self, i: int) -> _Base:
+        base = self._bases.get(i) or self._load(self.refs[i])
+        if self.cache:
+            self._bases[i] = base
+        return base
 
     # --- loading -----------------------------------------------------------------------------------
     def _load(self, ref: ImageRef) -> _Base:
@@ -314,6 +322,28 @@ class GraspDataset(torch.utils.data.Dataset):
             valid = np.isfinite(depth) & (depth > 0)
         shape = rgb.shape[:2] if rgb is not None else depth.shape
         return self._finish(shape, rgb, depth, valid, sample.pcd_path, None, sample.positive_grasps())
+
+
+def first_jaws(grasps: np.ndarray) -> np.ndarray:
+    """The jaw of each grasp position's first row: Jacquard writes a position's jaw variants as
+    consecutive rows sharing x;y;θ;opening, the 2 cm jaw first; a Cornell rectangle is its own
+    position."""
+    g = np.asarray(grasps, dtype=np.float64).reshape(-1, 5)
+    starts = np.ones(len(g), dtype=bool)
+    starts[1:] = np.any(g[1:, :4] != g[:-1, :4], axis=1)
+    return g[starts, 4]
+
+
+def label_jaw(dataset: GraspDataset, limit: int = 64) -> float | None:
+    """The median jaw of the labels' positions (:func:`first_jaws`) over up to ``limit`` images spread
+    over the dataset, as a fraction of the input size; None when they hold no grasp. A detector that
+    predicts no jaw of its own writes this one: the pad the labels were tried with, rather than a
+    size read off the opening."""
+    n = len(dataset)
+    picked = sorted({int(i) for i in np.linspace(0, n - 1, min(limit, n))}) if n else []
+    jaws = [first_jaws(dataset.labels(i)) for i in picked]
+    every = np.concatenate(jaws) if jaws else np.zeros(0)
+    return float(np.median(every)) / dataset.size if len(every) else None
 
 
 # --- batches --------------------------------------------------------------------------------------

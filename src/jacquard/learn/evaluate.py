@@ -98,6 +98,21 @@ class EvalData:
                 self._truths[name] = ImageTruth(name, s.positive_grasps(), None, s.shape)
         return self._truths[name]
 
+    def pad_px(self, name: str, x: float, y: float) -> float | None:
+        """The first-pass pad (``AnnotationConfig.first_jaw_m``, 2 cm) in pixels at pixel (x, y) of a
+        Jacquard scene: what a label position's first row writes (``z`` the perfect depth there);
+        None for Cornell, which has no camera."""
+        if self.fmt != "jacquard":
+            return None
+        from jacquard.config import AnnotationConfig
+        from jacquard.formats.jacquard import dataset_camera
+
+        depth = self._scenes[name].perfect_depth
+        camera = dataset_camera(self.root, depth.shape[1])
+        row = min(max(round(y), 0), depth.shape[0] - 1)
+        col = min(max(round(x), 0), depth.shape[1] - 1)
+        return AnnotationConfig().first_jaw_m * camera.intrinsics.fx / float(depth[row, col])
+
     def picture(self, name: str) -> np.ndarray | None:
         """The image to draw rectangles on (RGB; the shaded height for a geometry-only scene)."""
         s = self._scenes[name]
@@ -349,6 +364,8 @@ def evaluate_predictions(
         truth = data.truth(p.scene)
         truths = TruthSet(truth.grasps)
         base = mask_baseline(truth.mask) if truth.mask is not None else None
+        if base is not None and (pad := data.pad_px(p.scene, base.x, base.y)) is not None:
+            base = Grasp(base.x, base.y, base.theta, base.opening, pad)
         results.append(ImageResult(p.scene, p.grasp, is_correct(p.grasp, truths), base,
                                    is_correct(base, truths) if base is not None else None))
         if progress:

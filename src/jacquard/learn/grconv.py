@@ -34,7 +34,11 @@ Prediction (:func:`maps_to_grasps`): the quality map smoothed by a Gaussian (σ 
 best first, each moved to the vertex of a quadric fitted to its 3×3 neighbourhood (sub-pixel). The
 angle and opening at a peak are averages weighted by the positive quality under the same Gaussian,
 so they are exact on target maps and smooth on network outputs; the angle is decoded from the
-averaged (cos 2θ, sin 2θ), wrap-safe. The jaw is half the opening, as GG-CNN writes it.
+averaged (cos 2θ, sin 2θ), wrap-safe. The jaw is the ``jaw`` option, a fraction of the input size
+set at training from the labels (:func:`jacquard.learn.data.label_jaw`: the median jaw of each
+position's first row, the 2 cm pad every Jacquard position was found with), so SGT runs the pad the
+labels were tried with; without it (runs trained before the option) half the opening, as GG-CNN
+writes it, which asks for 5–7 cm pads on wide grasps (docs/learning.md measures the difference).
 """
 
 from __future__ import annotations
@@ -86,12 +90,16 @@ class GRConvNet(GraspModel):
     """Per-pixel quality, cos 2θ, sin 2θ and opening maps (see the module docstring)."""
 
     name = "grconv"
+    label_options = ("jaw",)
 
     def __init__(self, input_kind: str = "rgbd", input_size: int = 224, blocks: int = 3,
-                 max_opening: float = 0.5, blur_sigma: float = 2.0) -> None:
-        super().__init__(input_kind, input_size,
-                         {"blocks": int(blocks), "max_opening": float(max_opening),
-                          "blur_sigma": float(blur_sigma)})
+                 max_opening: float = 0.5, blur_sigma: float = 2.0, jaw: float | None = None) -> None:
+        options = {"blocks": int(blocks), "max_opening": float(max_opening), "blur_sigma": float(blur_sigma)}
+        if jaw is not None:
+            if not 0 < jaw <= 1:
+                raise ValueError(f"grconv's jaw is a fraction of the input size in (0, 1], got {jaw}")
+            options["jaw"] = float(jaw)
+        super().__init__(input_kind, input_size, options)
         if input_size % DOWNSAMPLING or input_size <= 0:
             raise ValueError(f"grconv needs an input size that is a multiple of {DOWNSAMPLING}, "
                              f"got {input_size}")
@@ -136,7 +144,9 @@ class GRConvNet(GraspModel):
         self.check_images(images)
         with eval_mode(self):
             maps = self(images)
-        return maps_to_grasps(maps, k, self.max_opening_px, self.options["blur_sigma"])
+        jaw = self.options.get("jaw")
+        return maps_to_grasps(maps, k, self.max_opening_px, self.options["blur_sigma"],
+                              jaw * self.input_size if jaw is not None else None)
 
 
 def draw_targets(grasps: np.ndarray, size: int, max_opening_px: float) -> np.ndarray:
@@ -208,9 +218,10 @@ def subpixel_peak(quality: torch.Tensor, row: int, col: int) -> tuple[float, flo
 
 
 def maps_to_grasps(maps: torch.Tensor, k: int, max_opening_px: float,
-                   blur_sigma: float = 2.0) -> list[list[Grasp]]:
+                   blur_sigma: float = 2.0, jaw_px: float | None = None) -> list[list[Grasp]]:
     """Up to ``k`` grasps per image, best first, from ``(B, 4, S, S)`` maps (network outputs or
-    :func:`draw_targets`): see the module docstring. Always at least one per image."""
+    :func:`draw_targets`): see the module docstring. Always at least one per image. ``jaw_px``: every
+    grasp's jaw; None for half its opening."""
     if k < 1:
         raise ValueError(f"k must be at least 1, got {k}")
     maps = maps.detach().float()
@@ -236,6 +247,7 @@ def maps_to_grasps(maps: torch.Tensor, k: int, max_opening_px: float,
             cos2t, sin2t, width = values[i, :, row, col].double().tolist()
             opening = max(width * max_opening_px, MIN_SIZE_PX)
             x, y = subpixel_peak(quality[i], row, col)
-            grasps.append(Grasp(x, y, float(decode_angle(cos2t, sin2t)), opening, opening / 2.0))
+            jaw = jaw_px if jaw_px is not None else opening / 2.0
+            grasps.append(Grasp(x, y, float(decode_angle(cos2t, sin2t)), opening, jaw))
         out.append(grasps)
     return out

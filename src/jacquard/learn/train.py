@@ -39,9 +39,17 @@ from jacquard.errors import DataError, JacquardError
 from jacquard.grasp import Grasp
 from jacquard.io import atomic_path, read_text, write_text_atomic
 from jacquard.learn.baseline import mask_baseline
-from jacquard.learn.data import CACHED_BYTES_PER_PIXEL, GraspDataset, ImageRef, Sample, collate, list_images
+from jacquard.learn.data import (
+    CACHED_BYTES_PER_PIXEL,
+    GraspDataset,
+    ImageRef,
+    Sample,
+    collate,
+    label_jaw,
+    list_images,
+)
 from jacquard.learn.device import pick_device
-from jacquard.learn.models import DEFAULT_INPUT_SIZE, GraspModel, build_model, model_from_config
+from jacquard.learn.models import DEFAULT_INPUT_SIZE, MODELS, GraspModel, build_model, model_from_config
 from jacquard.learn.split import Split, make_split
 from jacquard.metrics import is_correct
 from jacquard.predictions import Prediction
@@ -334,18 +342,35 @@ def heldout_accuracy(model: GraspModel, dataset: GraspDataset, batch: int, devic
     return sum(is_correct(g, [Grasp(*row) for row in s.grasps]) for s, g in pairs) / max(1, len(pairs))
 
 
-def baseline_accuracy(dataset: GraspDataset, limit: int) -> float | None:
-    """The mask baseline's rectangle accuracy on the same held-out images (None without masks)."""
+def baseline_accuracy(dataset: GraspDataset, limit: int, jaw_px: float | None = None) -> float | None:
+    """The mask baseline's rectangle accuracy on the same held-out images (None without masks), its
+    jaw ``jaw_px`` (input pixels; None for half the opening)."""
     flags = []
     for i in range(min(limit, len(dataset))):
         s = dataset[i]
-        g = mask_baseline(s.mask) if s.mask is not None else None
+        g = mask_baseline(s.mask, jaw_px) if s.mask is not None else None
         if g is not None:
             flags.append(is_correct(g, [Grasp(*row) for row in s.grasps]))
     return sum(flags) / len(flags) if flags else None
 
 
 # --- training ----------------------------------------------------------------------------------------
+
+
+def label_options(config: TrainConfig, train_refs: list[ImageRef]) -> dict:
+    """The options the model takes from its training labels (``GraspModel.label_options``): for
+    grconv, the jaw it writes (:func:`jacquard.learn.data.label_jaw`)."""
+    wanted = MODELS[config.model].label_options
+    if "jaw" not in wanted:
+        return {}
+    jaw = label_jaw(GraspDataset(train_refs, config.input_kind, config.size, config.depth))
+    return {"jaw": jaw} if jaw is not None else {}
+
+
+def model_jaw_px(model: GraspModel) -> float | None:
+    """The jaw a model writes, in its input pixels, when it writes one fixed jaw."""
+    jaw = model.options.get("jaw")
+    return jaw * model.input_size if jaw is not None else None
 
 
 def prepare_folder(out: Path, resume: bool) -> bool:
@@ -397,8 +422,9 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
             raise JacquardError(f"unknown model {config.model!r}; choose from {', '.join(OPTIMIZERS)}")
         refs = list_images(config.data, config.fmt)
         split = make_split(refs, config.split, config.folds, config.fold, config.seed)
+        fitted = label_options(config, split.select(refs, "train"))
         torch.manual_seed(config.seed)
-        model = build_model(config.model, config.input_kind, config.size)
+        model = build_model(config.model, config.input_kind, config.size, **fitted)
         if config.pretrained:
             if config.model != "alexnet":
                 raise JacquardError("--pretrained loads torchvision AlexNet weights: use --model alexnet")
@@ -416,7 +442,7 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
     train_set = dataset_of(split.select(refs, "train"), model, config.depth, make_augment(config),
                            config.seed)
     test_set = dataset_of(split.select(refs, "test"), model, config.depth)
-    baseline = baseline_accuracy(test_set, config.eval_images)
+    baseline = baseline_accuracy(test_set, config.eval_images, model_jaw_px(model))
     if start == 0:
         log.write({"iteration": 0, "baseline_rect_accuracy": baseline, "heldout_images":
                    min(config.eval_images, len(test_set)), "train_images": len(train_set)})
