@@ -21,6 +21,7 @@ from jacquard.grasp import Grasp
 from jacquard.predictions import Prediction
 
 RES = 96
+LOOPBACK = "http://127.0.0.1"  # a TestClient's base URL: an open server answers to loopback names only
 
 
 def make_dataset(out: Path) -> Path:
@@ -80,7 +81,7 @@ class ServerProcess:
                 log = Path(self.log.name).read_text()
                 raise RuntimeError(f"server exited with {self.proc.returncode}: {log}")
             try:
-                if httpx.get(f"{self.url}/api/v1/health", timeout=2).status_code == 200:
+                if httpx.get(f"{self.url}/api/v1/health", timeout=2).status_code in (200, 401):  # 401: tokens
                     return self
             except httpx.HTTPError:
                 pass

@@ -18,7 +18,7 @@ from jacquard.service.settings import ServiceSettings
 from jacquard.service.trials import SceneCache, judge_grasps, load_scene
 from jacquard.sgt import sgt_file
 
-from .service_helpers import csv_text, make_dataset, mixed_predictions, wait_until_done
+from .service_helpers import LOOPBACK, csv_text, make_dataset, mixed_predictions, wait_until_done
 
 SUMMARY_KEYS = {"id", "filename", "created", "status", "error", "predictions", "done", "trials", "successes",
                 "success_rate", "rect_accuracy", "rect_images", "unjudged", "scenes"}
@@ -32,7 +32,7 @@ def root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def client(root, tmp_path_factory):
     db = tmp_path_factory.mktemp("db") / "jobs.sqlite"
-    with TestClient(create_app(ServiceSettings(dataset=root, db=db, workers=1))) as c:
+    with TestClient(create_app(ServiceSettings(dataset=root, db=db, workers=1)), base_url=LOOPBACK) as c:
         yield c
 
 
@@ -181,7 +181,7 @@ def test_ray_executor_gives_the_same_outcomes(root, tmp_path):
     path.write_text(csv_text(preds))
     report = sgt_file(root, path)
     settings = ServiceSettings(dataset=root, db=tmp_path / "ray.sqlite", workers=1, executor="ray")
-    with TestClient(create_app(settings)) as c:
+    with TestClient(create_app(settings), base_url=LOOPBACK) as c:
         r = c.post("/api/v1/submissions", files={"file": ("p.csv", path.read_bytes())})
         summary = wait_until_done(c.get, r.json()["id"], timeout=300)
         assert summary["status"] == "done" and summary["successes"] == report.successes

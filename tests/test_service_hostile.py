@@ -14,7 +14,7 @@ from jacquard.formats.jacquard import JacquardDataset
 from jacquard.service.app import create_app
 from jacquard.service.settings import Limits, ServiceSettings
 
-from .service_helpers import make_dataset
+from .service_helpers import LOOPBACK, make_dataset
 
 TOKEN = "t0ken-for-the-hostile-tests"
 LIMITS = Limits(max_grasps_per_request=5, max_upload_bytes=4000, max_request_bytes=6000,
@@ -152,7 +152,8 @@ def test_every_hostile_input_gets_a_4xx_with_a_reason_and_the_server_goes_on(cli
 
 def test_rate_limit_answers_429_then_lets_the_client_back(root, tmp_path):
     limits = Limits(rate_per_second=2.0, rate_burst=3)
-    with TestClient(create_app(ServiceSettings(dataset=root, db=tmp_path / "j.sqlite", limits=limits))) as c:
+    with TestClient(create_app(ServiceSettings(dataset=root, db=tmp_path / "j.sqlite", limits=limits)),
+                    base_url=LOOPBACK) as c:
         codes = [c.get("/api/v1/health").status_code for _ in range(5)]
         assert codes[:3] == [200] * 3 and codes[3:] == [429, 429]
         r = c.get("/api/v1/health")
@@ -181,7 +182,8 @@ def test_a_full_trial_queue_is_a_503_with_a_reason_never_a_500(root, scene, tmp_
     import threading
 
     limits = Limits(max_queued_trials=1)
-    with TestClient(create_app(ServiceSettings(dataset=root, db=tmp_path / "j.sqlite", limits=limits))) as c:
+    with TestClient(create_app(ServiceSettings(dataset=root, db=tmp_path / "j.sqlite", limits=limits)),
+                    base_url=LOOPBACK) as c:
         codes, details = [], []
 
         def ask() -> None:

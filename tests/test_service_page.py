@@ -98,6 +98,7 @@ def chromium(profile: Path, width: int = 1280, height: int = 1000):
         options.add_argument(flag)
     options.add_argument(f"--user-data-dir={profile}")
     options.add_argument(f"--window-size={width},{height}")
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})  # console errors: CSP violations
     driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
     try:
         yield driver
@@ -149,14 +150,15 @@ def upload_and_wait(driver, url: str, predictions: Path, resolution: int | None 
 
 
 def shown_picture(driver, scene: str) -> np.ndarray:
-    """The picture the page shows for a scene, fetched back from its blob URL and decoded."""
+    """The picture the page shows for a scene, read back through a canvas (the page's content security
+    policy lets no script fetch even its own blob URLs) and decoded."""
     script = """
-        const [scene, done] = [arguments[0], arguments[arguments.length - 1]];
-        const img = document.querySelector(`.scene-card[data-scene="${scene}"] img`);
-        fetch(img.src).then((r) => r.arrayBuffer()).then((b) => {
-          let s = ""; for (const c of new Uint8Array(b)) s += String.fromCharCode(c); done(btoa(s));
-        });"""
-    data = base64.b64decode(driver.execute_async_script(script, scene))
+        const img = document.querySelector(`.scene-card[data-scene="${arguments[0]}"] img`);
+        const canvas = document.createElement("canvas");
+        [canvas.width, canvas.height] = [img.naturalWidth, img.naturalHeight];
+        canvas.getContext("2d").drawImage(img, 0, 0);
+        return canvas.toDataURL("image/png").split(",")[1];"""
+    data = base64.b64decode(driver.execute_script(script, scene))
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
 
 
@@ -194,6 +196,9 @@ def test_page_uploads_a_file_and_shows_sgt_success_rate_and_drawn_scenes(dataset
             successes = sum(o.success for o in mine)
             assert (pixels(picture, SUCCESS_COLOUR) > 5) == (successes > 0), scene
             assert (pixels(picture, FAILURE_COLOUR) > 5) == (successes < len(mine)), scene
+        log = [e["message"] for e in driver.get_log("browser")]
+        refused = [m for m in log if "Content Security Policy" in m]
+        assert refused == []  # the page works under its own policy: nothing of it is blocked
         listing = driver.find_element(By.LINK_TEXT, "Submissions")
         listing.click()
         wait_for(driver, lambda d: d.find_elements(By.CSS_SELECTOR, f'tr[data-id="{sid}"]'), 20, "the list")

@@ -23,6 +23,7 @@ from jacquard.service.scenes import scene_router
 from jacquard.service.settings import Limits
 from jacquard.visualize import FAILURE_COLOUR, SUCCESS_COLOUR, UNKNOWN_COLOUR
 
+from .service_helpers import LOOPBACK
 from .test_generate_sgt import run_cli
 
 RENDER_TOML = "[render.blender]\nsamples = 2\n"
@@ -189,7 +190,7 @@ def test_the_served_apps_grasp_limit_applies_to_drawn_images(dataset, tmp_path):
     app = create_app(ServiceSettings(dataset=dataset, db=tmp_path / "s.sqlite",
                                      limits=Limits(max_grasps_per_request=2)))
     name = scenes_of(dataset)[0].name
-    with TestClient(app) as client:
+    with TestClient(app, base_url=LOOPBACK) as client:
         r = client.get(f"/api/v1/scenes/{name}/image", params={"grasps": ";".join(["10,10,0,5,2"] * 3)})
         assert r.status_code == 422 and "too many grasps: 3" in r.json()["detail"]
         assert client.get(f"/api/v1/scenes/{name}/image",
@@ -338,7 +339,7 @@ def test_hidden_labels_no_endpoint_sends_a_label_record_or_store_file(dataset, t
     names = [s.name for s in JacquardDataset(dataset)]
     for hide in (True, False):
         app = create_app(ServiceSettings(dataset=dataset, hide_labels=hide, db=tmp_path / f"{hide}.sqlite"))
-        with TestClient(app) as client:
+        with TestClient(app, base_url=LOOPBACK) as client:
             sid = submit_and_finish(client, dataset)
             bodies = walk_app(client, app, dataset, sid)
         assert any(k.startswith("GET /api/v1/submissions/") for k in bodies)

@@ -396,26 +396,37 @@ def serve(
     workers: int = typer.Option(1, "--workers", min=1, help="Trial worker processes (or Ray actors)."),
     db: Path = typer.Option(Path("jacquard-service.sqlite"), "--db", help="SQLite job store (WAL)."),
     token_file: Path | None = typer.Option(None, "--token-file", help="Bearer tokens, one a line."),
+    admin_token_file: Path | None = typer.Option(None, "--admin-token-file", help="Admin tokens, one a "
+                                                 "line: they see every submission."),
     hide_labels: bool = typer.Option(False, "--hide-labels", help="Benchmark mode: publish only what a "
                                      "detector may see; judge against the hidden labels."),
+    scene_rect_results: bool = typer.Option(False, "--scene-rect-results", help="With --hide-labels, "
+                                            "also send each scene's rectangle result."),
     executor: str = typer.Option("local", "--executor", help="local (worker processes) or ray."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
-    max_grasps: int = typer.Option(100, "--max-grasps", min=1, help="Grasps per /trials request."),
-    max_upload_mb: float = typer.Option(8.0, "--max-upload-mb", min=0.001, help="Size of an upload."),
-    rate: float = typer.Option(50.0, "--rate", min=0.001, help="Requests per second per client."),
-    burst: int = typer.Option(200, "--burst", min=1, help="Requests a client may send at once."),
+    limits_file: Path | None = typer.Option(None, "--limits", help="TOML file of limits (docs/service.md)."),
+    max_grasps: int | None = typer.Option(None, "--max-grasps", min=1, help="Grasps per /trials request "
+                                          "(default 100)."),
+    max_upload_mb: float | None = typer.Option(None, "--max-upload-mb", min=0.001, help="Size of an upload "
+                                               "(default 8)."),
+    rate: float | None = typer.Option(None, "--rate", min=0.001, help="Cost units per second per client "
+                                      "(default 50)."),
+    burst: int | None = typer.Option(None, "--burst", min=1, help="Cost units a client may spend at once "
+                                     "(default 200)."),
 ) -> None:
     """Serve SGT over HTTP: /trials, submissions, scenes, and a web page at /."""
     from jacquard.service.app import serve as run_server
-    from jacquard.service.settings import Limits, ServiceSettings
+    from jacquard.service.settings import ServiceSettings, read_limits
 
     _check_choice(executor, ("local", "ray"), "--executor")
-    upload = max(1, int(max_upload_mb * 1024 * 1024))
-    limits = Limits(max_grasps_per_request=max_grasps, max_upload_bytes=upload,
-                    max_request_bytes=upload + 1024 * 1024, rate_per_second=rate, rate_burst=burst)
+    upload = None if max_upload_mb is None else max(1, int(max_upload_mb * 1024 * 1024))
+    limits = read_limits(limits_file, max_grasps_per_request=max_grasps, max_upload_bytes=upload,
+                         max_request_bytes=None if upload is None else upload + 1024 * 1024,
+                         rate_per_second=rate, rate_burst=burst)
     run_server(ServiceSettings(dataset=dataset, host=host, port=port, workers=workers, db=db,
-                               token_file=token_file, hide_labels=hide_labels, executor=executor,
-                               ray_address=ray_address, limits=limits))
+                               token_file=token_file, admin_token_file=admin_token_file,
+                               hide_labels=hide_labels, scene_rect_results=scene_rect_results,
+                               executor=executor, ray_address=ray_address, limits=limits))
 
 
 def main() -> None:

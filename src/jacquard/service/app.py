@@ -5,204 +5,54 @@ scene, answered synchronously by the trial workers), submissions (a prediction f
 outcomes stored as the workers produce them, its rectangle accuracy at once), and the scene endpoints
 and web page (:mod:`jacquard.service.scenes`, :mod:`jacquard.service.page`).
 
-In front of the API sits :class:`Guard`: bearer tokens (``--token-file``), a token bucket per client
-(429), a size limit on every request body (413) and the content type each upload must have (415).
-Bad input of any kind is a 4xx whose ``detail`` says what is wrong in one sentence; a 500 means a bug.
+In front of the API sits :class:`~jacquard.service.guard.Guard` (host and origin, tokens, a rate limit
+charged by cost, content types, body sizes); every answer carries the headers of
+:class:`~jacquard.service.guard.SecurityHeaders`. A submission belongs to the caller who sent it: others
+get 404 for it and never see it listed, an admin token sees all. Bad input of any kind is a 4xx whose
+``detail`` says what is wrong in one sentence; a 500 means a bug.
 """
 
 from __future__ import annotations
 
 import asyncio
-import hmac
-import ipaddress
-import json
 import logging
 import re
 import secrets
-import threading
-import time
-from collections.abc import Awaitable, Callable
 from contextlib import asynccontextmanager
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
-from fastapi import FastAPI, File, Form, Query, Request, UploadFile
+from fastapi import Depends, FastAPI, File, Form, Query, Request, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from jacquard.errors import DataError, JacquardError, UnknownSceneError
+from jacquard.errors import DataError, UnknownSceneError
 from jacquard.service.dataset import InvalidSceneName, ServiceDataset
-from jacquard.service.db import Store
+from jacquard.service.db import UNFINISHED, BudgetSpent, Store
+from jacquard.service.fairqueue import QuotaExceeded
+from jacquard.service.guard import (
+    API,
+    CALLER,
+    LOOPBACK_NAMES,
+    Caller,
+    Guard,
+    HeadAsGet,
+    RateLimited,
+    SecurityHeaders,
+    TokenBuckets,
+    check_exposure,
+    retry_after,
+)
 from jacquard.service.intake import grasp_problem, read_upload
 from jacquard.service.jobs import JobRunner, Overloaded, _is_worker_loss, make_executor
 from jacquard.service.page import mount_page
+from jacquard.service.pictures import PictureGate, Pictures, RenderBusy
 from jacquard.service.scenes import scene_router
-from jacquard.service.settings import Limits, ServiceSettings
+from jacquard.service.settings import MAX_QUERY_INT, ServiceSettings
 
-API = "/api/v1"
 log = logging.getLogger("jacquard.service")
 SUBMISSION_ID = re.compile(r"[0-9a-f]{16}")
-BODY_TYPES = {(f"{API}/trials", "POST"): "application/json",
-              (f"{API}/submissions", "POST"): "multipart/form-data"}
-
-Scope = dict[str, Any]
-ASGIApp = Callable[[Scope, Callable, Callable], Awaitable[None]]
-
-
-# --- start-up checks ------------------------------------------------------------------------------
-
-
-def read_tokens(path: str | Path) -> frozenset[str]:
-    """The accepted bearer tokens: one a line (blank lines and ``#`` comments ignored)."""
-    path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataError(path, f"cannot read the token file ({e})") from e
-    tokens = frozenset(t.strip() for t in lines if t.strip() and not t.strip().startswith("#"))
-    if not tokens:
-        raise DataError(path, "the token file holds no token")
-    if any(len(t) < 16 or any(c.isspace() for c in t) for t in tokens):
-        raise DataError(path, "every token must be at least 16 characters without spaces")
-    return tokens
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def check_exposure(settings: ServiceSettings) -> frozenset[str] | None:
-    """The tokens, or None on loopback without a token file; refuses an open non-loopback server."""
-    if settings.token_file is not None:
-        return read_tokens(settings.token_file)
-    if not is_loopback(settings.host):
-        raise JacquardError(f"refusing to serve on {settings.host} without --token-file: an open server "
-                            "is allowed on loopback (127.0.0.1, ::1) only")
-    return None
-
-
-# --- the guard in front of the API -----------------------------------------------------------------
-
-
-async def send_error(send: Callable, status: int, detail: str, headers: dict[str, str] | None = None) -> None:
-    body = json.dumps({"detail": detail}).encode()
-    raw = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-    raw += [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]
-    await send({"type": "http.response.start", "status": status, "headers": raw})
-    await send({"type": "http.response.body", "body": body})
-
-
-class TokenBuckets:
-    """A token bucket per client: ``rate`` requests per second on average, ``burst`` at once."""
-
-    def __init__(self, rate: float, burst: int, max_clients: int = 10_000) -> None:
-        self.rate, self.burst, self.max_clients = rate, burst, max_clients
-        self._buckets: dict[str, tuple[float, float]] = {}
-        self._lock = threading.Lock()
-
-    def take(self, client: str) -> float:
-        """0 when the request may go ahead, else the seconds until it could."""
-        now = time.monotonic()
-        with self._lock:
-            level, then = self._buckets.get(client, (float(self.burst), now))
-            level = min(float(self.burst), level + (now - then) * self.rate)
-            if level < 1.0:
-                self._buckets[client] = (level, now)
-                return (1.0 - level) / self.rate
-            if len(self._buckets) >= self.max_clients and client not in self._buckets:
-                cutoff = now - self.burst / self.rate  # buckets full again by now: forget them
-                self._buckets = {k: v for k, v in self._buckets.items() if v[1] > cutoff}
-            self._buckets[client] = (level - 1.0, now)
-            return 0.0
-
-
-class Guard:
-    """ASGI middleware for ``/api/``: token (401), rate (429), content type (415), body size (413)."""
-
-    def __init__(self, app: ASGIApp, tokens: frozenset[str] | None, limits: Limits) -> None:
-        self.app, self.tokens, self.limits = app, tokens, limits
-        self.buckets = TokenBuckets(limits.rate_per_second, limits.rate_burst)
-
-    def _token_ok(self, header: str) -> str | None:
-        scheme, _, token = header.partition(" ")
-        token = token.strip()
-        if scheme.lower() != "bearer" or not token:
-            return None
-        ok = False
-        for t in self.tokens or ():
-            ok |= hmac.compare_digest(t.encode(), token.encode())
-        return token if ok else None
-
-    async def __call__(self, scope: Scope, receive: Callable, send: Callable) -> None:
-        if scope["type"] != "http" or not scope["path"].startswith("/api/"):
-            await self.app(scope, receive, send)
-            return
-        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
-        client = (scope.get("client") or ("unknown", 0))[0]
-        if self.tokens is not None:
-            token = self._token_ok(headers.get("authorization", ""))
-            if token is None:
-                await send_error(send, 401, "a valid bearer token is required (Authorization: Bearer "
-                                            "<token>)", {"WWW-Authenticate": "Bearer"})
-                return
-            client = "token:" + token
-        wait = self.buckets.take(client)
-        if wait > 0:
-            await send_error(send, 429, f"too many requests from this client; retry in {wait:.1f} s",
-                             {"Retry-After": str(max(1, round(wait)))})
-            return
-        expected = BODY_TYPES.get((scope["path"].rstrip("/"), scope["method"]))
-        if expected is not None:
-            given = headers.get("content-type", "").split(";")[0].strip().lower()
-            if given != expected:
-                await send_error(send, 415, f"this endpoint takes {expected}, not "
-                                            f"{given or 'no content type'}")
-                return
-        limit = self.limits.max_request_bytes
-        length = headers.get("content-length")
-        if length is not None:
-            if not length.isdigit():
-                await send_error(send, 400, "the Content-Length header is not a number")
-                return
-            if int(length) > limit:
-                await send_error(send, 413, f"the request body is {int(length)} bytes, more than the "
-                                            f"{limit} this server takes")
-                return
-        if scope["method"] in ("POST", "PUT", "PATCH"):
-            chunks, size = [], 0
-            while True:
-                message = await receive()
-                if message["type"] == "http.disconnect":
-                    return
-                chunk = message.get("body", b"")
-                size += len(chunk)
-                if size > limit:
-                    await send_error(send, 413, f"the request body is more than the {limit} bytes this "
-                                                "server takes")
-                    return
-                chunks.append(chunk)
-                if not message.get("more_body", False):
-                    break
-            body = b"".join(chunks)
-            sent = False
-
-            async def replay() -> dict:
-                nonlocal sent
-                if not sent:
-                    sent = True
-                    return {"type": "http.request", "body": body, "more_body": False}
-                return await receive()
-
-            await self.app(scope, replay, send)
-            return
-        await self.app(scope, receive, send)
 
 
 # --- request and answer models ---------------------------------------------------------------------
@@ -237,6 +87,14 @@ def _outcome(o: tuple[bool, str, float, bool]) -> dict:
 # --- the app --------------------------------------------------------------------------------------
 
 
+def caller_of(request: Request) -> Caller:
+    """Who sent the request, as the guard found it."""
+    return request.scope[CALLER]
+
+
+Who = Annotated[Caller, Depends(caller_of)]
+
+
 def create_app(settings: ServiceSettings) -> FastAPI:
     """The service over ``settings.dataset``; its workers start with the app (lifespan) and stop with it.
 
@@ -246,29 +104,40 @@ def create_app(settings: ServiceSettings) -> FastAPI:
     tokens = check_exposure(settings)
     data = ServiceDataset(settings.dataset, settings.hide_labels)
     limits = settings.limits
+    buckets = TokenBuckets(limits.rate_per_second, limits.rate_burst)
+    pictures = Pictures.from_limits(limits)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         store = Store(settings.db)
         executor = make_executor(settings.executor, data.root, settings.workers, settings.ray_address)
-        runner = JobRunner(store, data, executor, settings.workers, limits.max_queued_trials).start()
+        runner = JobRunner(store, data, executor, settings.workers, limits.max_queued_trials,
+                           client_quota=limits.client_queue_quota,
+                           fair_share_skips=limits.fair_share_skips).start()
         app.state.store, app.state.runner = store, runner
         try:
             yield
         finally:
             runner.stop()
 
-    app = FastAPI(title="jacquard SGT service", version="1", lifespan=lifespan,
+    app = FastAPI(title="jacquard SGT service", version="1", lifespan=lifespan, redirect_slashes=False,
                   description="Simulated grasp trials on a Jacquard dataset generated by jacquard.")
     app.state.data, app.state.settings = data, settings
-    app.add_middleware(Guard, tokens=tokens, limits=limits)
+    hosts = frozenset({*LOOPBACK_NAMES, settings.host.lower(), *(h.lower() for h in settings.allowed_hosts)})
+    app.add_middleware(PictureGate, limit=limits.concurrent_pictures)
+    app.add_middleware(Guard, tokens=tokens, limits=limits, buckets=buckets, allowed_hosts=hosts)
+    app.add_middleware(HeadAsGet)
+    app.add_middleware(SecurityHeaders)
     _add_error_handlers(app, settings)
 
     def store() -> Store:
         return app.state.store
 
+    def owner_filter(caller: Caller) -> str | None:
+        return None if caller.sees_all else caller.key
+
     @app.get(f"{API}/health")
-    def health() -> dict:
+    async def health() -> dict:
         return {"status": "ok", "scenes": len(data.scenes), "hide_labels": settings.hide_labels,
                 "workers": settings.workers}
 
@@ -293,54 +162,79 @@ def create_app(settings: ServiceSettings) -> FastAPI:
         return {"scene": request.scene, "outcomes": [_outcome(r) for r in results]}
 
     @app.post(f"{API}/submissions", status_code=202)
-    async def submit(file: UploadFile = File(..., description="a prediction file: --jacquard-output, CSV "
+    async def submit(caller: Who,
+                     file: UploadFile = File(..., description="a prediction file: --jacquard-output, CSV "
                                                              "or JSON"),
                      format: str | None = Form(None, description="jacquard, csv or json (else detected)"),
                      resolution: int | None = Form(None, ge=1, le=100_000,
                                                    description="image size in px the predictions were "
                                                                "made at")) -> JSONResponse:
-        """Queue a prediction file's predictions for SGT; its rectangle accuracy is computed at once."""
+        """Queue a prediction file's predictions for SGT; its rectangle accuracy is computed at once.
+
+        With hidden labels, each client (but an admin) has a budget of scored submissions a day; every
+        client has a quota of waiting trials (both 429 with Retry-After)."""
+        per_day = limits.scored_submissions_per_day if settings.hide_labels and not caller.admin else None
+        if per_day is not None:  # refused before the work of reading the file
+            await run_in_threadpool(store().check_budget, caller.key, per_day)
         content = await file.read(limits.max_upload_bytes + 1)
         if len(content) > limits.max_upload_bytes:
             return JSONResponse({"detail": f"the uploaded file is more than the {limits.max_upload_bytes} "
                                            "bytes this server takes"}, status_code=413)
         upload = await run_in_threadpool(read_upload, data, content, file.filename, format or None,
                                          resolution, limits.max_predictions_per_submission)
+        n = len(upload.predictions)
+        runner: JobRunner = app.state.runner
+        runner.reserve(caller.key, n)
         sid = secrets.token_hex(8)
-        await run_in_threadpool(
-            store().add_submission, sid, upload.filename, upload.fmt, upload.resolution,
-            [(p.scene, p.grasp.as_tuple()) for p in upload.predictions], upload.rect_correct,
-            upload.rect_accuracy, upload.rect_images)
-        app.state.runner.enqueue(sid)
-        return JSONResponse({"id": sid, "status": "queued", "predictions": len(upload.predictions)},
-                            status_code=202)
+        try:
+            await run_in_threadpool(
+                store().add_submission, sid, upload.filename, upload.fmt, upload.resolution,
+                [(p.scene, p.grasp.as_tuple()) for p in upload.predictions], upload.rect_correct,
+                upload.rect_accuracy, upload.rect_images, caller.key, per_day)
+        except BaseException:
+            runner.release(caller.key, n)
+            raise
+        runner.enqueue(sid, caller.key, n)
+        return JSONResponse({"id": sid, "status": "queued", "predictions": n}, status_code=202)
 
     @app.get(f"{API}/submissions")
-    def submissions(limit: int = Query(100, ge=1, le=1000)) -> dict:
-        """The newest submissions first (summaries without the per-scene list)."""
-        return {"submissions": store().summaries(limit)}
+    def submissions(caller: Who, limit: int = Query(100, ge=1, le=1000)) -> dict:
+        """The caller's newest submissions first (an admin's: everyone's), without the per-scene list."""
+        return {"submissions": [shown(s, caller)
+                                for s in store().summaries(limit, owner=owner_filter(caller))]}
 
-    def summary_or_404(sid: str) -> dict:
-        found = store().summary(sid) if SUBMISSION_ID.fullmatch(sid) else None
+    def shown(summary: dict, caller: Caller) -> dict:
+        """A summary as this caller may see it: its place in the queue while it waits; with hidden
+        labels, no per-scene rectangle result unless the operator allows them (or an admin asks)."""
+        if summary["status"] in UNFINISHED:
+            summary["queue"] = app.state.runner.place(summary["id"])
+        if settings.hide_labels and not settings.scene_rect_results and not caller.admin:
+            for scene in summary.get("scenes", ()):
+                scene["rect_correct"] = None
+        return summary
+
+    def summary_or_404(sid: str, caller: Caller) -> dict:
+        found = store().summary(sid, owner=owner_filter(caller)) if SUBMISSION_ID.fullmatch(sid) else None
         if found is None:
-            raise UnknownSubmission(sid)
-        return found
+            raise UnknownSubmission(sid)  # another's submission: as if it did not exist
+        return shown(found, caller)
 
     @app.get(f"{API}/submissions/{{sid}}")
-    def submission(sid: str) -> dict:
-        """Status, progress, SGT success rate, rectangle accuracy and per-scene results."""
-        return summary_or_404(sid)
+    def submission(sid: str, caller: Who) -> dict:
+        """Status, progress, place in the queue, SGT success rate, rectangle accuracy, per-scene results."""
+        return summary_or_404(sid, caller)
 
     @app.get(f"{API}/submissions/{{sid}}/outcomes")
-    def outcomes(sid: str, offset: int = Query(0, ge=0), limit: int | None = Query(None, ge=1),
+    def outcomes(sid: str, caller: Who, offset: int = Query(0, ge=0, le=MAX_QUERY_INT),
+                 limit: int | None = Query(None, ge=1, le=MAX_QUERY_INT),
                  scene: str | None = Query(None, max_length=256)) -> dict:
         """Per-grasp outcomes in prediction order, a page at a time (``reason`` "pending" until run)."""
-        summary_or_404(sid)
+        summary_or_404(sid, caller)
         limit = min(limit or limits.page_size, limits.page_size)
         total, page = store().outcomes(sid, offset, limit, scene)
         return {"total": total, "offset": offset, "limit": limit, "outcomes": page}
 
-    app.include_router(scene_router(data, settings.limits))
+    app.include_router(scene_router(data, settings.limits, pictures, buckets))
     mount_page(app)
     return app
 
@@ -376,6 +270,25 @@ def _add_error_handlers(app: FastAPI, settings: ServiceSettings) -> None:
     @app.exception_handler(Overloaded)
     async def overloaded(_: Request, e: Overloaded) -> JSONResponse:
         return error(503, f"the trial workers are busy: {e}", {"Retry-After": "1"})
+
+    @app.exception_handler(RenderBusy)
+    async def render_busy(_: Request, e: RenderBusy) -> JSONResponse:
+        return error(503, f"the picture renderer is busy: {e}", {"Retry-After": "1"})
+
+    @app.exception_handler(RateLimited)
+    async def rate_limited(_: Request, e: RateLimited) -> JSONResponse:
+        return error(429, e.detail, retry_after(e.wait))
+
+    @app.exception_handler(QuotaExceeded)
+    async def over_quota(_: Request, e: QuotaExceeded) -> JSONResponse:
+        return error(429, f"too many trials waiting: {e}; retry when some have run", retry_after(e.wait))
+
+    @app.exception_handler(BudgetSpent)
+    async def budget_spent(_: Request, e: BudgetSpent) -> JSONResponse:
+        per_day = settings.limits.scored_submissions_per_day
+        return error(429, f"this server scores {per_day} submissions per client a day against its hidden "
+                          f"labels, and this client has had them ({e}); retry in {e.wait / 3600:.1f} h",
+                     retry_after(e.wait))
 
     @app.exception_handler(Exception)
     async def bug(_: Request, e: Exception) -> JSONResponse:

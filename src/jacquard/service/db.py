@@ -4,7 +4,12 @@ WAL journal (readers never wait for the writer), every write in one transaction,
 at any instant leaves either all of a write or none of it. An outcome's primary key is its
 prediction's (submission, index): a second outcome for the same grasp cannot exist, and storing one
 again is ignored, so a unit of work run twice (after a crash) counts once. The schema is versioned
-(``meta.schema_version``); a store written by a newer version is refused, not guessed at.
+(``meta.schema_version``); a store written by a newer version is refused, not guessed at, and an older
+one is brought up to date when opened (version 2 added each submission's owner: version-1 submissions
+have none, and only an admin, or anyone on an open server, sees them).
+
+Every submission belongs to its ``owner`` (the caller key of :class:`~jacquard.service.guard.Caller`):
+the reads take an ``owner`` and then find only that owner's submissions (None: every submission).
 """
 
 from __future__ import annotations
@@ -18,9 +23,10 @@ from pathlib import Path
 
 from jacquard.errors import DataError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 STATUSES = ("queued", "running", "done", "failed")
 UNFINISHED = ("queued", "running")
+DAY = 86_400.0  # seconds: the window of the scored-submission budget
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -34,7 +40,8 @@ CREATE TABLE IF NOT EXISTS submissions (
     resolution INTEGER,
     predictions INTEGER NOT NULL,
     rect_accuracy REAL,
-    rect_images INTEGER NOT NULL
+    rect_images INTEGER NOT NULL,
+    owner TEXT
 );
 CREATE TABLE IF NOT EXISTS predictions (
     submission TEXT NOT NULL REFERENCES submissions (id),
@@ -61,6 +68,15 @@ CREATE TABLE IF NOT EXISTS outcomes (
     FOREIGN KEY (submission, idx) REFERENCES predictions (submission, idx)
 ) WITHOUT ROWID;
 """
+_INDEXES = "CREATE INDEX IF NOT EXISTS submissions_by_owner ON submissions (owner, created);"
+
+
+class BudgetSpent(Exception):
+    """The owner has had its scored submissions of the day (429); ``wait``: seconds until the next."""
+
+    def __init__(self, wait: float, used: int) -> None:
+        super().__init__(f"{used} submissions scored in the last 24 h")
+        self.wait, self.used = wait, used
 
 Grasp5 = tuple[float, float, float, float, float]
 
@@ -112,11 +128,15 @@ class Store:
             conn.executescript(_SCHEMA)  # idempotent (IF NOT EXISTS); executescript commits on its own
             with self._write():
                 row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-                if row is None:
-                    conn.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-                elif int(row["value"]) > SCHEMA_VERSION:
+                if row is not None and int(row["value"]) > SCHEMA_VERSION:
                     raise DataError(self.path, f"job store schema version {row['value']} is newer than "
                                                f"this jacquard's ({SCHEMA_VERSION})")
+                columns = {r["name"] for r in conn.execute("PRAGMA table_info(submissions)")}
+                if "owner" not in columns:  # a version-1 store
+                    conn.execute("ALTER TABLE submissions ADD COLUMN owner TEXT")
+                conn.execute(_INDEXES)
+                conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)",
+                             (str(SCHEMA_VERSION),))
         except sqlite3.DatabaseError as e:
             raise DataError(self.path, f"not a usable SQLite job store ({e})") from e
 
@@ -128,16 +148,23 @@ class Store:
 
     def add_submission(self, sid: str, filename: str, fmt: str, resolution: int | None,
                        predictions: Sequence[tuple[str, Grasp5]], scenes: dict[str, bool | None],
-                       rect_accuracy: float | None, rect_images: int) -> None:
-        """A new submission, queued, with all its predictions and per-scene rectangle results."""
+                       rect_accuracy: float | None, rect_images: int, owner: str | None = None,
+                       per_day: int | None = None) -> None:
+        """A new submission, queued, with all its predictions and per-scene rectangle results.
+
+        ``per_day``: refuse it (BudgetSpent) when ``owner`` has had that many in the last 24 h, checked in
+        the same transaction, so that concurrent uploads cannot pass the budget together."""
         counts: dict[str, int] = {}
         for scene, _ in predictions:
             counts[scene] = counts.get(scene, 0) + 1
         conn = self._conn()
         with self._write():
-            conn.execute("INSERT INTO submissions VALUES (?, ?, ?, 'queued', NULL, ?, ?, ?, ?, ?)",
-                         (sid, filename, time.time(), fmt, resolution, len(predictions), rect_accuracy,
-                          rect_images))
+            now = time.time()
+            if per_day is not None:
+                self.check_budget(owner, per_day, now)
+            conn.execute("INSERT INTO submissions VALUES (?, ?, ?, 'queued', NULL, ?, ?, ?, ?, ?, ?)",
+                         (sid, filename, now, fmt, resolution, len(predictions), rect_accuracy,
+                          rect_images, owner))
             conn.executemany("INSERT INTO predictions VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                              ((sid, i, scene, *g) for i, (scene, g) in enumerate(predictions)))
             conn.executemany("INSERT INTO scenes VALUES (?, ?, ?, ?)",
@@ -180,19 +207,41 @@ class Store:
 
     # --- reads -------------------------------------------------------------------------------------
 
+    def check_budget(self, owner: str | None, per_day: int, now: float | None = None) -> None:
+        """BudgetSpent when ``owner`` has had ``per_day`` submissions in the 24 h before ``now``."""
+        now = time.time() if now is None else now
+        used, oldest = self._conn().execute(
+            "SELECT count(*), min(created) FROM submissions WHERE owner IS ? AND created > ?",
+            (owner, now - DAY)).fetchone()
+        if used >= per_day:
+            raise BudgetSpent(oldest + DAY - now, used)
+
     def unfinished(self) -> list[str]:
         """Submissions queued or running, oldest first (what a restart resumes)."""
         rows = self._conn().execute("SELECT id FROM submissions WHERE status IN ('queued', 'running') "
                                     "ORDER BY rowid")
         return [r["id"] for r in rows]
 
-    def pending(self, sid: str) -> list[PendingPrediction]:
-        """The submission's predictions that have no outcome yet, in prediction order."""
+    def pending(self, sid: str, after: int = -1, limit: int = -1) -> list[PendingPrediction]:
+        """The submission's predictions that have no outcome yet, in prediction order: those with an
+        index above ``after``, at most ``limit`` of them (-1: all)."""
         rows = self._conn().execute(
             "SELECT p.idx, p.scene, p.x, p.y, p.theta, p.opening, p.jaw FROM predictions p "
             "LEFT JOIN outcomes o ON o.submission = p.submission AND o.idx = p.idx "
-            "WHERE p.submission = ? AND o.idx IS NULL ORDER BY p.idx", (sid,))
+            "WHERE p.submission = ? AND p.idx > ? AND o.idx IS NULL ORDER BY p.idx LIMIT ?",
+            (sid, after, limit))
         return [PendingPrediction(r[0], r[1], tuple(r[2:])) for r in rows]  # type: ignore[arg-type]
+
+    def owner(self, sid: str) -> str | None:
+        row = self._conn().execute("SELECT owner FROM submissions WHERE id = ?", (sid,)).fetchone()
+        return None if row is None else row[0]
+
+    def remaining(self, sid: str) -> int:
+        """Predictions of the submission without an outcome yet."""
+        row = self._conn().execute(
+            "SELECT s.predictions - (SELECT count(*) FROM outcomes o WHERE o.submission = s.id) "
+            "FROM submissions s WHERE s.id = ?", (sid,)).fetchone()
+        return 0 if row is None else int(row[0])
 
     def resolution(self, sid: str) -> int | None:
         row = self._conn().execute("SELECT resolution FROM submissions WHERE id = ?", (sid,)).fetchone()
@@ -201,16 +250,20 @@ class Store:
     def exists(self, sid: str) -> bool:
         return self._conn().execute("SELECT 1 FROM submissions WHERE id = ?", (sid,)).fetchone() is not None
 
-    def summary(self, sid: str, with_scenes: bool = True) -> dict | None:
-        """The submission's figures as the API serves them (None: no such submission)."""
+    def summary(self, sid: str, with_scenes: bool = True, owner: str | None = None) -> dict | None:
+        """The submission's figures as the API serves them (None: no such submission, or, with
+        ``owner``, not one of that owner's)."""
         conn = self._conn()
         row = conn.execute("SELECT rowid, * FROM submissions WHERE id = ?", (sid,)).fetchone()
-        if row is None:
+        if row is None or (owner is not None and row["owner"] != owner):
             return None
         return self._summary(row, with_scenes)
 
-    def summaries(self, limit: int = 100) -> list[dict]:
-        rows = self._conn().execute("SELECT rowid, * FROM submissions ORDER BY rowid DESC LIMIT ?", (limit,))
+    def summaries(self, limit: int = 100, owner: str | None = None) -> list[dict]:
+        """The newest submissions first: every one, or with ``owner`` that owner's only."""
+        where, args = ("", ()) if owner is None else ("WHERE owner = ? ", (owner,))
+        rows = self._conn().execute(f"SELECT rowid, * FROM submissions {where}ORDER BY rowid DESC LIMIT ?",
+                                    (*args, limit))
         return [self._summary(r, with_scenes=False) for r in rows.fetchall()]
 
     def _summary(self, row: sqlite3.Row, with_scenes: bool) -> dict:

@@ -27,6 +27,7 @@ from jacquard.sgt import check_resolution
 FORMATS = tuple(PARSERS)
 COORDINATE_LIMIT = 100_000.0  # px: anything beyond is no image's pixel
 ANGLE_LIMIT = 360.0  # degrees
+SCENE_NAME_LIMIT = 256  # characters of a predicted scene's name
 
 
 def grasp_problem(values: Sequence[float]) -> str | None:
@@ -61,9 +62,16 @@ class Upload:
         return len(self.rect_correct)
 
 
+def escaped(text: str) -> str:
+    """``text`` with every control or invisible character (newlines, escapes, bidirectional overrides,
+    zero-width spaces...) written as its ``\\uXXXX`` escape, so that it is shown as sent, never obeyed."""
+    return "".join(c if c.isprintable() else f"\\u{ord(c):04x}" for c in text)
+
+
 def display_name(filename: str | None) -> str:
-    """The upload's name as shown (and named in errors): its last part only, never used as a path."""
-    name = Path((filename or "").replace("\\", "/")).name.strip()
+    """The upload's name as shown (and named in errors): its last part only, never used as a path,
+    control characters escaped."""
+    name = escaped(Path((filename or "").replace("\\", "/")).name.strip())
     return (name or "upload")[:200]
 
 
@@ -88,6 +96,12 @@ def parse_upload(content: bytes, filename: str, fmt: str | None,
         raise DataError(filename, f"{len(predictions)} predictions, more than this server takes in one "
                                   f"submission ({max_predictions})")
     for p in predictions:
+        if not p.scene.isprintable():
+            raise DataError(filename, f"prediction {p.index}: the scene name '{escaped(p.scene[:80])}' holds "
+                                      "a control or invisible character")
+        if len(p.scene) > SCENE_NAME_LIMIT:
+            raise DataError(filename, f"prediction {p.index}: a scene name of {len(p.scene)} characters, "
+                                      f"more than {SCENE_NAME_LIMIT}")
         problem = grasp_problem(p.grasp.as_tuple())
         if problem:
             raise DataError(filename, f"prediction {p.index} ({p.scene}): {problem}")

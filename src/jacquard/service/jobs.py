@@ -5,11 +5,13 @@ Work comes in *units*: some grasps of one scene, either a chunk of a submission'
 SceneCache`) and its compiled MuJoCo models (``run_trials``' own cache), so a one-grasp request on a
 warm scene costs its trial only.
 
-:class:`JobRunner` feeds submissions to the workers, one at a time and at most one unit per worker in
-flight, so a ``/trials`` request waits behind at most one short unit per worker; outcomes are
-stored as each unit finishes (one transaction per unit). On start it resumes every submission
-queued or running with only the predictions that have no outcome yet; a unit that ran before a crash
-and runs again stores nothing twice (:mod:`jacquard.service.db`).
+:class:`JobRunner` feeds submissions to the workers at most one unit per worker in flight, so a
+``/trials`` request waits behind at most one short unit per worker, and takes each unit from the
+client the fair share picks (:mod:`jacquard.service.fairqueue`), so no client's submission waits
+behind another's; a job's units are read from the store a page at a time, and outcomes are stored as
+each unit finishes (one transaction per unit). On start it resumes every submission queued or running
+with only the predictions that have no outcome yet; a unit that ran before a crash and runs again
+stores nothing twice (:mod:`jacquard.service.db`).
 """
 
 from __future__ import annotations
@@ -29,12 +31,14 @@ from jacquard.errors import UnknownSceneError
 from jacquard.grasp import Grasp
 from jacquard.service.dataset import ServiceDataset
 from jacquard.service.db import Store, StoredOutcome
+from jacquard.service.fairqueue import DEFAULT_SKIPS, FairQueue, Job
 from jacquard.service.trials import GraspOutcome, SceneCache, unjudged_outcomes
 
 log = logging.getLogger("jacquard.service")
 
 EXECUTORS = ("local", "ray")
 UNIT_GRASPS = 16  # a submission's unit: at most this many grasps (~0.5 s of trials), so requests interleave
+LOAD_PAGE = 4096  # predictions read from the store at a time into a job's units
 
 
 class Overloaded(Exception):
@@ -195,17 +199,27 @@ def _is_worker_loss(error: BaseException) -> bool:
 
 
 class JobRunner:
-    """Submissions and ``/trials`` requests onto the workers; outcomes into the store."""
+    """Submissions and ``/trials`` requests onto the workers; outcomes into the store.
+
+    One scheduling thread keeps at most one unit per worker in flight, taking each next unit from
+    :class:`~jacquard.service.fairqueue.FairQueue` (a fair share across clients); finished units come
+    back through their futures' callbacks.
+    """
 
     def __init__(self, store: Store, data: ServiceDataset, executor, workers: int,
-                 max_queued_trials: int = 64, unit_grasps: int = UNIT_GRASPS, retries: int = 2) -> None:
+                 max_queued_trials: int = 64, unit_grasps: int = UNIT_GRASPS, retries: int = 2,
+                 client_quota: int = 400_000, fair_share_skips: int = DEFAULT_SKIPS,
+                 load_page: int = LOAD_PAGE) -> None:
         self.store, self.data, self.executor = store, data, executor
+        self.load_page = load_page
         self.workers, self.unit_grasps, self.retries = workers, unit_grasps, retries
         self.max_queued_trials = max_queued_trials
+        self.queue = FairQueue(client_quota, fair_share_skips)
         self._queued_trials = 0
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
-        self._submissions: list[str] = []
+        self._finished: list[tuple[cf.Future, Job, WorkUnit, list[int]]] = []
+        self._in_flight = 0
         self._stopping = False
         self._thread = threading.Thread(target=self._loop, name="jacquard-jobs", daemon=True)
 
@@ -234,14 +248,33 @@ class JobRunner:
     def start(self) -> JobRunner:
         """Resume what a previous server left unfinished, then serve new submissions."""
         for sid in self.store.unfinished():
-            self.enqueue(sid)
+            client, remaining = self.store.owner(sid) or "", self.store.remaining(sid)
+            with self._wake:
+                self.queue.reserve(client, remaining, check=False)  # accepted before: never refused now
+            self.enqueue(sid, client, remaining)
         self._thread.start()
         return self
 
-    def enqueue(self, sid: str) -> None:
+    def reserve(self, client: str, predictions: int) -> None:
+        """Count a new submission against its client's quota (QuotaExceeded when it would pass it)."""
         with self._wake:
-            self._submissions.append(sid)
+            self.queue.reserve(client, predictions)
+
+    def release(self, client: str, predictions: int) -> None:
+        """Give back a reservation whose submission was not stored."""
+        with self._wake:
+            self.queue.release(client, predictions)
+
+    def enqueue(self, sid: str, client: str, predictions: int) -> None:
+        """Queue a stored submission whose ``predictions`` (those without an outcome) were reserved."""
+        with self._wake:
+            self.queue.add(Job(sid, client, predictions))
             self._wake.notify()
+
+    def place(self, sid: str) -> dict | None:
+        """The submission's place in the queue (None when it is not queued)."""
+        with self._wake:
+            return self.queue.place(sid)
 
     def stop(self) -> None:
         with self._wake:
@@ -253,67 +286,124 @@ class JobRunner:
     def _loop(self) -> None:
         while True:
             with self._wake:
-                while not self._submissions and not self._stopping:
-                    self._wake.wait()
+                while not (self._stopping or self._finished
+                           or (self._in_flight < self.workers and self.queue.has_work())):
+                    self._wake.wait(timeout=1.0)
                 if self._stopping:
-                    return
-                sid = self._submissions.pop(0)
-            try:
-                self._run_submission(sid)
-            except Exception as e:  # a bug or a store failure: the submission fails, the server goes on
-                log.exception("submission %s failed", sid)
-                self.store.set_status(sid, "failed", f"{type(e).__name__}: {e}")
+                    return  # submissions in flight stay running: the next start resumes them
+                finished, self._finished = self._finished, []
+            for future, job, unit, indices in finished:
+                self._guarded(job, lambda f=future, j=job, u=unit, i=indices: self._collect(f, j, u, i))
+            self._dispatch()
 
-    def _units(self, sid: str) -> list[tuple[WorkUnit, list[int]]]:
-        """The submission's pending predictions as units; those on scenes not in the dataset are
+    def _guarded(self, job: Job, step) -> None:
+        """Run a step of a job; an exception (a bug or a store failure) fails the job, not the server."""
+        try:
+            step()
+        except Exception as e:
+            log.exception("submission %s failed", job.sid)
+            self._fail(job, f"{type(e).__name__}: {e}")
+
+    def _fail(self, job: Job, error: str) -> None:
+        job.failed = True
+        with self._wake:
+            self.queue.remove(job)
+        try:
+            self.store.set_status(job.sid, "failed", error)
+        except Exception:
+            log.exception("cannot mark submission %s failed", job.sid)
+
+    def _dispatch(self) -> None:
+        """Give each free worker the next unit of the fair schedule."""
+        while True:
+            with self._wake:
+                if self._in_flight >= self.workers:
+                    return
+                job = self.queue.next_job()
+            if job is None:
+                return
+            if not job.units:
+                self._guarded(job, lambda j=job: self._load(j))
+                continue  # a page loaded (or finished, or failed): choose again
+            unit, indices = job.units.pop()
+            with self._wake:
+                job.in_flight += 1
+                self._in_flight += 1
+            try:
+                future = self.executor.submit(unit)
+            except Exception as e:  # the executor itself failed: this job fails, the server goes on
+                with self._wake:
+                    job.in_flight -= 1
+                    self._in_flight -= 1
+                log.exception("cannot run a unit of submission %s", job.sid)
+                self._fail(job, f"{type(e).__name__}: {e}")
+                continue
+            future.add_done_callback(lambda f, j=job, u=unit, i=indices: self._done(f, j, u, i))
+
+    def _done(self, future: cf.Future, job: Job, unit: WorkUnit, indices: list[int]) -> None:
+        with self._wake:
+            self._finished.append((future, job, unit, indices))
+            self._in_flight -= 1
+            job.in_flight -= 1
+            self._wake.notify()
+
+    def _load(self, job: Job) -> None:
+        """The job's next page of units (a 200,000-prediction job must not hold the schedule while it
+        loads): its next predictions without an outcome by scene, those on scenes not in the dataset
         stored as unjudged at once (no worker needed)."""
-        resolution = self.store.resolution(sid)
+        first = job.loaded_to < 0
+        resolution = self.store.resolution(job.sid)
+        page = self.store.pending(job.sid, after=job.loaded_to, limit=self.load_page)
+        job.exhausted = len(page) < self.load_page
+        if page:
+            job.loaded_to = page[-1].index
         by_scene: dict[str, list] = {}
-        for p in self.store.pending(sid):
+        for p in page:
             by_scene.setdefault(p.scene, []).append(p)
         units = []
         for scene, preds in by_scene.items():
             if scene not in self.data.scenes:
                 error = UnknownSceneError(scene, f"the dataset has no scene {scene}")
-                self._store(sid, [p.index for p in preds], unjudged_outcomes(error, len(preds)))
+                self._store(job, [p.index for p in preds], unjudged_outcomes(error, len(preds)), ran=False)
                 continue
             for j in range(0, len(preds), self.unit_grasps):
                 chunk = preds[j:j + self.unit_grasps]
                 units.append((WorkUnit(scene, tuple(p.grasp for p in chunk), resolution),
                               [p.index for p in chunk]))
-        return units
+        units.reverse()  # popped from the end: prediction order
+        job.units = units  # empty before: a page is loaded when the last one is handed out
+        if first:
+            self.store.set_status(job.sid, "running")
+        self._finish_if_complete(job)
 
-    def _store(self, sid: str, indices: list[int], outcomes: Sequence[GraspOutcome]) -> None:
-        self.store.add_outcomes(sid, [StoredOutcome(i, o.judged, o.success if o.judged else None, o.reason,
-                                                    o.lift if o.judged else None)
-                                      for i, o in zip(indices, outcomes, strict=True)])
+    def _store(self, job: Job, indices: list[int], outcomes: Sequence[GraspOutcome],
+               ran: bool = True) -> None:
+        """Store outcomes; ``ran``: a worker ran them (they count in the measured throughput)."""
+        self.store.add_outcomes(job.sid, [StoredOutcome(i, o.judged, o.success if o.judged else None,
+                                                        o.reason, o.lift if o.judged else None)
+                                          for i, o in zip(indices, outcomes, strict=True)])
+        with self._wake:
+            self.queue.ran(job, len(indices), timed=ran)
 
-    def _run_submission(self, sid: str) -> None:
-        self.store.set_status(sid, "running")
-        todo = self._units(sid)
-        todo.reverse()
-        tries: dict[int, int] = {}
-        running: dict[cf.Future, tuple[WorkUnit, list[int]]] = {}
-        while todo or running:
-            if self._stopping:
-                return  # left running: the next start resumes it
-            while todo and len(running) < self.workers:
-                item = todo.pop()
-                running[self.executor.submit(item[0])] = item
-            finished, _ = cf.wait(list(running), timeout=1.0, return_when=cf.FIRST_COMPLETED)
-            for future in finished:
-                unit, indices = running.pop(future)
-                error = future.exception()
-                if error is None:
-                    results = future.result()
-                    self._store(sid, indices, [GraspOutcome(s, r, lift, j) for s, r, lift, j in results])
-                    continue
-                if _is_worker_loss(error) and tries.get(indices[0], 0) < self.retries:
-                    tries[indices[0]] = tries.get(indices[0], 0) + 1
-                    todo.append((unit, indices))
-                    continue
-                for f in running:
-                    f.cancel()
-                raise error
-        if not self.store.finish_if_complete(sid):
+    def _collect(self, future: cf.Future, job: Job, unit: WorkUnit, indices: list[int]) -> None:
+        """Store a finished unit's outcomes; a unit lost with its worker goes back to the job."""
+        if job.failed:
+            return
+        error = future.exception()
+        if error is None:
+            self._store(job, indices, [GraspOutcome(s, r, lift, j) for s, r, lift, j in future.result()])
+        elif _is_worker_loss(error) and job.tries.get(indices[0], 0) < self.retries:
+            job.tries[indices[0]] = job.tries.get(indices[0], 0) + 1
+            job.units.append((unit, indices))
+            return
+        else:
+            raise error
+        self._finish_if_complete(job)
+
+    def _finish_if_complete(self, job: Job) -> None:
+        if job.units or job.in_flight or not job.exhausted:
+            return
+        if not self.store.finish_if_complete(job.sid):
             raise RuntimeError("a unit finished without storing every outcome")
+        with self._wake:
+            self.queue.remove(job)

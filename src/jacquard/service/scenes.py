@@ -2,29 +2,35 @@
 
 A scene is only ever found through :meth:`ServiceDataset.get` (a request's name is a key, never a
 path) and a file only through the scene's own kinds, so nothing outside the dataset, and with hidden
-labels nothing but the detector's inputs (RGB, depth, stereo depth, mask), is ever sent.
+labels nothing but the detector's inputs (RGB, depth, stereo depth, mask), is ever sent. A picture with
+grasps drawn is drawn once per distinct query, on the pictures' own threads, and kept with its ETag
+(:mod:`jacquard.service.pictures`); drawing it costs the caller more of its rate than a read.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, Response
 
 from jacquard.errors import DataError, UnknownSceneError
 from jacquard.formats.jacquard import group_grasps
 from jacquard.grasp import Grasp
 from jacquard.service.dataset import InvalidSceneName, PublishedScene, ServiceDataset
+from jacquard.service.guard import CALLER, TokenBuckets
+from jacquard.service.pictures import Pictures
 from jacquard.service.settings import Limits
 
 MEDIA_TYPES = {"rgb": "image/png", "mask": "image/png", "perfect_depth": "image/tiff",
                "stereo_depth": "image/tiff"}
 DEPTH_KINDS = {"perfect": "perfect_depth", "stereo": "stereo_depth"}
 CACHE = {"Cache-Control": "private, max-age=300"}  # a served dataset does not change while it runs
+PICTURE_CACHE = {"Cache-Control": "private, max-age=3600"}  # a picture shows only what its query says
 _OUTCOME_WORD = re.compile(r"[A-Za-z_]{1,16}")
 
 
@@ -102,10 +108,33 @@ def _header_size(scene: PublishedScene) -> tuple[int, int]:
     raise DataError(s.prefix, "the scene has no image")
 
 
-def scene_router(data: ServiceDataset, limits: Limits | None = None) -> APIRouter:
+def render_cost(limits: Limits, width: int, height: int) -> float:
+    """What drawing a picture adds to its request's cost: ``render_cost`` per megapixel, at least 1."""
+    return max(1.0, limits.render_cost * width * height / 1e6)
+
+
+def draw_picture(scene: PublishedScene, asked: DrawRequest) -> bytes:
+    """The scene's picture (RGB, else its shaded height) with the grasps drawn, as PNG bytes."""
+    from jacquard.visualize import OUTLINE_COLOUR, base_image, draw_grasps, outcome_colour, png_bytes
+
+    try:
+        base, _ = base_image(scene.scene)
+    except DataError as e:
+        raise HTTPException(500, f"scene {scene.name}'s image cannot be read") from e
+    if base is None:
+        raise HTTPException(404, f"scene {scene.name} has no image to draw on")
+    return png_bytes(draw_grasps(base, asked.grasps, colours=[outcome_colour(w) for w in asked.colours],
+                                 outline=OUTLINE_COLOUR))
+
+
+def scene_router(data: ServiceDataset, limits: Limits | None = None, pictures: Pictures | None = None,
+                 buckets: TokenBuckets | None = None) -> APIRouter:
     """``/api/v1/scenes...``: listing, metadata, RGB, depth, mask, drawn grasps and (open labels
-    only) the grasp labels. ``limits`` bounds the grasps of one drawing (default: ``Limits()``)."""
+    only) the grasp labels. ``limits`` bounds the grasps of one drawing (default: ``Limits()``);
+    ``pictures`` draws and keeps the pictures (default: its own, from ``limits``); ``buckets``, the
+    rate limit, is charged :func:`render_cost` for a picture that must be drawn."""
     limits = limits or Limits()
+    drawn = pictures or Pictures.from_limits(limits)
     router = APIRouter(prefix="/api/v1/scenes", tags=["scenes"])
     sizes: dict[str, tuple[int, int]] = {}
 
@@ -175,25 +204,27 @@ def scene_router(data: ServiceDataset, limits: Limits | None = None) -> APIRoute
 
     @router.get("/{name}/image", response_class=Response,
                 summary="The RGB image with the given grasps drawn (green ok, red fail, else yellow)")
-    def scene_image(
+    async def scene_image(
+        request: Request,
         name: str,
         grasps: str | None = Query(None, description="x,y,theta,opening,jaw;... in the scene's pixels"),
         colours: str | None = Query(None, description="one word per grasp: ok, fail, anything else"),
     ) -> Response:
-        from jacquard.visualize import OUTLINE_COLOUR, base_image, draw_grasps, outcome_colour, png_bytes
-
         scene = lookup(name)
         width, height = size_of(scene)
-        request = parse_draw_query(grasps, colours, width, height, limits.max_grasps_per_request)
-        try:
-            base, _ = base_image(scene.scene)
-        except DataError as e:
-            raise HTTPException(500, f"scene {scene.name}'s image cannot be read") from e
-        if base is None:
-            raise HTTPException(404, f"scene {scene.name} has no image to draw on")
-        drawn = draw_grasps(base, request.grasps, colours=[outcome_colour(w) for w in request.colours],
-                            outline=OUTLINE_COLOUR)
-        return Response(png_bytes(drawn), media_type="image/png", headers=CACHE)
+        asked = parse_draw_query(grasps, colours, width, height, limits.max_grasps_per_request)
+        key = (scene.name, tuple(g.as_tuple() for g in asked.grasps), tuple(asked.colours))
+        etag = drawn.etag(key)
+        headers = {**PICTURE_CACHE, "ETag": etag}
+        if etag in request.headers.get("if-none-match", ""):
+            return Response(status_code=304, headers=headers)
+        picture = drawn.cached(key)
+        if picture is None:
+            caller = request.scope.get(CALLER)
+            if buckets is not None and caller is not None:
+                buckets.charge(caller.key, render_cost(limits, width, height))
+            picture = await asyncio.wrap_future(drawn.draw(key, lambda: draw_picture(scene, asked)))
+        return Response(picture.png, media_type="image/png", headers=headers)
 
     def read_labels(scene: PublishedScene) -> list[Grasp]:
         try:

@@ -8,6 +8,8 @@ const MAX_DRAWN = 100; // grasps drawn per scene picture (the server's default p
 const SCENES_PER_STEP = 24; // scene pictures shown at first, and added by "Show more scenes"
 const POLL_BUSY_MS = 1000; // while a submission is queued or running
 const POLL_IDLE_MS = 5000;
+const PICTURE_RETRIES = 5; // a picture the server is too busy to draw now is asked for again
+const MAX_RETRY_S = 30;
 
 class AuthNeeded extends Error {}
 
@@ -17,10 +19,17 @@ function token() {
   return localStorage.getItem(TOKEN_KEY) || "";
 }
 
-async function api(path, options = {}) {
+async function api(path, options = {}, retries = 0) {
+  // retries: how many times a 429 or 503 (the server pacing expensive work) is tried again, after the
+  // Retry-After it gives.
   const headers = new Headers(options.headers || {});
   if (token()) headers.set("Authorization", `Bearer ${token()}`);
   const response = await fetch(`${API}/${path}`, { ...options, headers });
+  if ((response.status === 429 || response.status === 503) && retries > 0) {
+    const wait = Math.min(MAX_RETRY_S, Number(response.headers.get("Retry-After")) || 1);
+    await new Promise((resolve) => setTimeout(resolve, wait * 1000));
+    return api(path, options, retries - 1);
+  }
   if (response.status === 401) {
     showTokenBox(token() ? "The server refused this token." : "");
     throw new AuthNeeded("token needed");
@@ -263,7 +272,7 @@ function fillSummary(s) {
   $("sub-progress").style.width = `${(100 * progressOf(s)).toFixed(1)}%`;
   $("sub-progress").classList.toggle("done", s.status === "done");
   $("sub-progress-text").textContent = `${s.done} of ${s.predictions} grasps tried` +
-    (busy(s) ? " · updating live" : "");
+    (busy(s) ? " · updating live" : "") + queueText(s.queue);
   const rate = $("success-rate");
   rate.textContent = percent(s.success_rate);
   rate.dataset.value = s.success_rate === null ? "" : String(s.success_rate);
@@ -277,6 +286,20 @@ function fillSummary(s) {
   $("sub-unjudged").textContent = s.unjudged ? `${s.unjudged} not judged (scene unknown or not rebuildable)` : "";
   $("sub-created").textContent = new Date(s.created * 1000).toLocaleString();
   $("sub-id").textContent = s.id;
+}
+
+function queueText(queue) {
+  // Where a waiting submission stands: the trials the workers run before its last one, and when.
+  if (!queue) return "";
+  const eta = queue.eta_s === null ? "" : `, about ${duration(queue.eta_s)} left`;
+  const behind = queue.position ? ` · behind ${queue.position} of your submissions` : "";
+  return `${behind} · ${queue.trials_ahead} trials to go${eta}`;
+}
+
+function duration(seconds) {
+  if (seconds < 90) return `${Math.max(1, Math.round(seconds))} s`;
+  if (seconds < 5400) return `${Math.round(seconds / 60)} min`;
+  return `${(seconds / 3600).toFixed(1)} h`;
 }
 
 function sceneCard(scene) {
@@ -348,7 +371,8 @@ async function drawScene(card, s, scene, size, mine) {
     colours: shown.map(([, word]) => word).join(","),
   } : {});
   try {
-    const blob = await (await api(`scenes/${encodeURIComponent(scene.scene)}/image?${params}`)).blob();
+    const url = `scenes/${encodeURIComponent(scene.scene)}/image?${params}`;
+    const blob = await (await api(url, {}, PICTURE_RETRIES)).blob();
     if (mine !== viewToken) return;
     if (img.src) URL.revokeObjectURL(img.src);
     img.src = URL.createObjectURL(blob);
