@@ -47,15 +47,15 @@ import trimesh
 from jacquard.annotate.annotate import grasp_pose
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.config import (
+from jacquard.config.annotate import SamplerConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.objects import (
     COARSE_COACD,
     DEFAULT_COACD,
     FINE_COACD,
     OLD_COACD,
     CoacdParams,
     DecompositionConfig,
-    GenerateConfig,
-    SamplerConfig,
 )
 from jacquard.grasp import DepthView
 from jacquard.objects import ObjectConfig, ObjectError, load_raw, resolve_objects

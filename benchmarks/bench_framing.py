@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from jacquard.config import FramingConfig, GenerateConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.sim import FramingConfig
 from jacquard.masks import image_offset, touches_border
 from jacquard.objects.mesh import ObjectError
 from jacquard.objects.source import resolve_objects

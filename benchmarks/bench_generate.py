@@ -63,7 +63,8 @@ import numpy as np
 from bench_real_meshes import DEFAULT_SET, cpu_now
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig, merge_settings
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig, merge_settings
 from jacquard.cpus import process_cpu_count, process_cpus
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.outcome import GenerateSummary

@@ -6,7 +6,7 @@ Run: ``python benchmarks/bench_label_robustness.py --from DATASET [--labels-per-
 settings as a new user runs them; ``--config`` for another trial).
 
 Each written grasp (up to ``--labels-per-scene`` per scene, chosen with the seed) is moved, one
-copy per set, and judged by SGT in its own scene (``jacquard.service.trials.judge_grasps``, what
+copy per set, and judged by SGT in its own scene (``jacquard.sgt.judge.judge_grasps``, what
 ``jacquard sgt`` runs):
 
 * ``unmoved``; the centre moved 1, 2 or 4 px in a random direction; the angle turned 3° or 8°
@@ -39,11 +39,11 @@ import numpy as np
 from PIL import Image
 
 from jacquard.annotate.sampler import sample_uniform
-from jacquard.config import SamplerConfig
+from jacquard.config.annotate import SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import Grasp, trial_pose
 from jacquard.metrics import is_correct
-from jacquard.service.trials import LoadedScene, judge_grasps, load_scene
+from jacquard.sgt.judge import LoadedScene, judge_grasps, load_scene
 from jacquard.sim.gripper import snap_jaw
 from jacquard.sim.trial import simulator_for
 from jacquard.visualize import colorize, draw_grasps, label

@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from jacquard.annotate.sampler import sample_uniform
-from jacquard.config import SamplerConfig
+from jacquard.config.annotate import SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.pipeline.manifest import MANIFEST
-from jacquard.predictions import Prediction
 from jacquard.scene import SceneRecord
+from jacquard.sgt.predictions import Prediction
 from jacquard.stats import dataset_stats
 
 SAMPLES = Path(__file__).resolve().parents[1].parent / "shared" / "jacquard-samples"

@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from jacquard.config import TORSIONAL_FRICTION_M
+from jacquard.config.sim import TORSIONAL_FRICTION_M
 from jacquard.formats.jacquard import JacquardDataset, dataset_camera
 from jacquard.grasp import Grasp, trial_pose
 from jacquard.masks import mask_axes
 from jacquard.scene import Scene
-from jacquard.service.trials import load_scene
+from jacquard.sgt.judge import load_scene
 from jacquard.sim.trial import run_trials
 from jacquard.stats import ELONGATED_ASPECT, object_size_cm
 

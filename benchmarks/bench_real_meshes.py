@@ -40,7 +40,8 @@ from scipy import stats as scistats
 
 from bench_stereo_fidelity import FIGURES, REAL, SAMPLES, figures, real_figures
 from jacquard.annotate.openings import opening_figures
-from jacquard.config import GenerateConfig, SizeRule
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.objects import ObjectConfig
 from jacquard.cpus import process_cpu_count
 from jacquard.formats.jacquard import JacquardDataset, dataset_camera
 from jacquard.generate import generate
@@ -95,7 +96,7 @@ def law_comparison(ratio: float, real: list[float], seed: int = 0) -> list[tuple
     rows = []
     for law in ("uniform", "log-uniform"):
         rng = np.random.default_rng(seed)
-        rule = SizeRule(law, (0.08, 0.90), gripper_fit=False)
+        rule = ObjectConfig(size_law=law, size_range_m=(0.08, 0.90), gripper_fit=False)
         drawn = np.array([draw_size(rng, rule, own_size_m=None, min_part_width=None).longest_side
                           for _ in range(20000)]) * 100 * ratio
         ks = scistats.ks_2samp(real, drawn).statistic

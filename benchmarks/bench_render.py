@@ -7,8 +7,7 @@ Scenes are built-in objects settled on the table (no annotation: it does not cha
 the default Jacquard camera. One long-lived renderer renders them all, as a generation worker does;
 the first render of each resolution is a warm-up and is not counted. Wall seconds are per scene;
 CPU seconds are this process's (all render threads), which stay meaningful when other jobs share the
-machine (the load average is printed). Prototype figures (DESIGN.md, 2 threads): 1024² RGB 8 spp +
-OIDN FAST 7.2 s, IR pair 4 spp 7.7 s; 512² about a quarter. A bare reference render (grey plane
+machine (the load average is printed); docs/speed.md keeps the figures. A bare reference render (grey plane
 and sun, no denoising) is timed last, as a yardstick of how fast the machine is at the moment.
 
 ``--quality`` also renders each scene at the first resolution with 32 samples
@@ -37,10 +36,11 @@ import numpy as np
 from PIL import Image
 
 from jacquard.camera import jacquard_camera
-from jacquard.config import GenerateConfig, RenderConfig, StereoConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.render import RenderConfig, StereoConfig
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
-from jacquard.pipeline.stages import prepare_scene_object, scene_record, settle_scene
+from jacquard.pipeline.stages import make_scene_record, prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer
 from jacquard.render.rig import dot_pattern
@@ -59,7 +59,7 @@ def make_records(spec: str, seed: int = 0) -> list[tuple[SceneRecord, PreparedOb
         result = settle_scene(obj, 0, config)[1]
         if not result.settled:
             continue
-        out.append((scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed},
+        out.append((make_scene_record(obj, 0, result.pose, jacquard_camera(), config, {"global": seed},
                                  put_object(store, obj)), obj))
     return out
 

@@ -17,7 +17,8 @@ import numpy as np
 
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import jacquard_camera
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster

@@ -43,9 +43,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.service_helpers import ServerProcess, csv_text, make_dataset, mixed_predictions
 
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.service.db import Store
-from jacquard.service.trials import SceneCache, judge_grasps, load_scene
-from jacquard.sgt import evaluate_sgt
+from jacquard.service.db import SubmissionDB
+from jacquard.sgt.judge import SceneCache, judge_grasps, load_scene
+from jacquard.sgt.report import evaluate_sgt
 from jacquard.sim import trial as sim_trial
 
 OPEN_LIMITS = ("--rate", "1000000", "--burst", "1000000", "--max-grasps", "100")
@@ -140,7 +140,7 @@ def wait_done(url: str, ids: list[str], timeout: float) -> float:
 
 def check_store(db: Path, ids: list[str], expected: list[tuple]) -> str:
     """Every grasp of every submission has exactly one outcome, the same as jacquard sgt's."""
-    store = Store(db)
+    store = SubmissionDB(db)
     for sid in ids:
         rows, distinct = store.outcome_counts(sid)
         assert rows == distinct == len(expected), (sid, rows, distinct, len(expected))
@@ -348,7 +348,7 @@ def load_and_crash(root: Path, tmp: Path, args: argparse.Namespace) -> None:
     loader.start()
     total = len(ids) * len(preds)
     deadline = time.monotonic() + args.seconds
-    while (done_before := sum(Store(db).outcome_counts(s)[0] for s in ids)) < total // 4:
+    while (done_before := sum(SubmissionDB(db).outcome_counts(s)[0] for s in ids)) < total // 4:
         if time.monotonic() > deadline:
             break
         time.sleep(0.1)

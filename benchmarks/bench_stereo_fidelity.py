@@ -32,11 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from jacquard.camera import jacquard_camera
-from jacquard.config import GenerateConfig, StereoConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.render import StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, scene_name
 from jacquard.objects.source import resolve_objects
 from jacquard.objects.types import PreparedObject
-from jacquard.pipeline.stages import prepare_scene_object, scene_record, settle_scene
+from jacquard.pipeline.stages import make_scene_record, prepare_scene_object, settle_scene
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import SceneRecord
@@ -99,7 +100,7 @@ def built_scenes(spec: str, per_object: int, resolution: int, seed: int) -> Iter
                 print(f"  skipped {scene_name(k, obj.name)}: did not settle ({result.reason})")
                 continue
             seeds = {"global": seed, "settle": settle_seed}
-            record = scene_record(obj, k, result.pose, camera, config, seeds, put_object(store, obj))
+            record = make_scene_record(obj, k, result.pose, camera, config, seeds, put_object(store, obj))
             yield _with_truth(record, obj, raycaster)
 
 

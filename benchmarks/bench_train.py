@@ -19,8 +19,9 @@ import time
 import numpy as np
 import torch
 
+from jacquard.config.learn import DEFAULT_INPUT_SIZE
 from jacquard.learn.data import Batch
-from jacquard.learn.models import DEFAULT_INPUT_SIZE, build_model
+from jacquard.learn.models import build_model
 from jacquard.learn.train import make_optimizer
 
 CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4}

@@ -42,11 +42,12 @@ import numpy as np
 
 from jacquard.annotate.annotate import grasp_pose
 from jacquard.annotate.sampler import draw_candidates
-from jacquard.config import AnnotationConfig, PhysicsConfig, TrialConfig
+from jacquard.config.annotate import AnnotationConfig
+from jacquard.config.sim import PhysicsConfig, TrialConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import GraspPose
 from jacquard.seeds import derive_seed
-from jacquard.service.trials import load_scene
+from jacquard.sgt.judge import load_scene
 from jacquard.sim.trial import run_trials
 
 # The trial as specified (simulated 10 cm approach in 0.5 s, 0.5 s close, 0.6 s lift and move, 0.2 s

@@ -21,19 +21,25 @@ Run: ``python benchmarks/bench_trials.py [--trials 8] [--candidates 200] [--seed
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from bench_trial_agreement import REFERENCE_PHYSICS, REFERENCE_TRIAL
-from jacquard.config import PhysicsConfig, TrialConfig
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tests.sim_shapes import box, cylinder  # the analytic test objects
+
+from jacquard.config.sim import PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.settle import ObjectPose, settle
-from jacquard.sim.testing import box, cylinder
 from jacquard.sim.trial import GraspSimulator
 from pybullet_reference import BulletTrial
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry

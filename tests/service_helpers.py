@@ -14,11 +14,12 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
 from jacquard.grasp import Grasp
-from jacquard.predictions import Prediction
+from jacquard.sgt.predictions import Prediction
 
 RES = 96
 LOOPBACK = "http://127.0.0.1"  # a TestClient's base URL: an open server answers to loopback names only

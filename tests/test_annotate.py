@@ -9,7 +9,8 @@ from jacquard.annotate.annotate import annotate_scene, grasp_pose
 from jacquard.annotate.dedup import deduplicate
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.grasp import DepthView, Grasp
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.raycast import MeshRaycaster

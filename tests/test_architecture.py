@@ -15,8 +15,8 @@ HEAVY = ("mujoco", "bpy", "cv2", "trimesh", "coacd", "scipy", "OpenImageIO", "ra
 
 
 def test_config_and_seeds_import_no_heavy_packages():
-    code = ("import sys, jacquard.config, jacquard.seeds; "
-            f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))")
+    code = ("import sys, jacquard.seeds, jacquard.config.generate; "  # generate imports every stage's
+            f"print(','.join(m for m in {(*HEAVY, 'numpy')!r} if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"jacquard.config / jacquard.seeds import {out.stdout.strip()}"
     # The check itself can fail: a module that imports OpenCV is seen.
@@ -144,3 +144,98 @@ def test_package_import_graph_is_acyclic():
     if cycle:
         steps = [f"{a} imports {b} (line {graph[a][b]})" for a, b in itertools.pairwise(cycle)]
         raise AssertionError("import cycle:\n  " + "\n  ".join(steps))
+
+
+# --- the package's top-level units and their layers --------------------------------------------------
+
+ARCHITECTURE = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
+
+
+def unit_of(module: str) -> str | None:
+    """The top-level unit of a module (``jacquard.sgt.judge`` → ``sgt``); None for the package's own
+    ``__init__``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+def unit_graph(graph: dict[str, dict[str, int]]) -> dict[str, dict[str, str]]:
+    """Unit → the units it imports, each with one module-level import that does it (``a imports b:line``)."""
+    out: dict[str, dict[str, str]] = {}
+    for module, targets in graph.items():
+        a = unit_of(module)
+        if a is None:
+            continue
+        out.setdefault(a, {})
+        for target, line in targets.items():
+            b = unit_of(target)
+            if b is not None and b != a:
+                out[a].setdefault(b, f"{module} imports {target} (line {line})")
+    return out
+
+
+def documented_layers(text: str) -> list[list[str]]:
+    """The layers listed under ``## Layers``, top first: each line of its first code block names its
+    units before any parenthesised comment, comma-separated."""
+    section = text.split("\n## Layers", 1)[1]
+    block = section.split("```", 2)[1]
+    layers = []
+    for line in block.splitlines():
+        names = [n.strip() for n in line.split("(", 1)[0].split(",")]
+        if any(names):
+            layers.append([n for n in names if n])
+    return layers
+
+
+def layer_violations(units: dict[str, dict[str, str]], layers: list[list[str]]) -> list[str]:
+    """Every import of a unit above its importer's layer, and every unit the layers do not list once."""
+    rank = {u: i for i, layer in enumerate(layers) for u in layer}
+    listed = [u for layer in layers for u in layer]
+    problems = [f"{u} is listed {listed.count(u)} times" for u in sorted(set(listed)) if listed.count(u) > 1]
+    problems += [f"{u} is in no layer" for u in sorted(units) if u not in rank]
+    problems += [f"{u} is listed but is no unit of the package" for u in sorted(rank) if u not in units]
+    for a, targets in sorted(units.items()):
+        for b, how in sorted(targets.items()):
+            if a in rank and b in rank and rank[b] < rank[a]:
+                problems.append(f"{a} (layer {rank[a] + 1}) imports {b} above it "
+                                f"(layer {rank[b] + 1}): {how}")
+    return problems
+
+
+def test_layer_check_sees_an_import_from_below_and_a_loop_between_units(tmp_path):
+    pkg = tmp_path / "jacquard"
+    (pkg / "low").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "low" / "__init__.py").write_text("")
+    (pkg / "low" / "a.py").write_text("def f():\n    import jacquard.top.b\n")  # inside a function
+    (pkg / "top").mkdir()
+    (pkg / "top" / "__init__.py").write_text("")
+    (pkg / "top" / "b.py").write_text("from jacquard.low import a\n")
+    units = unit_graph(import_graph(pkg))
+    assert units == {"low": {"top": "jacquard.low.a imports jacquard.top.b (line 2)"},
+                     "top": {"low": "jacquard.top.b imports jacquard.low.a (line 1)"}}
+    assert find_cycle(units) == ["low", "top", "low"]
+    doc = "# x\n\n## Layers\n\n```\ntop      (the upper one)\nlow\n```\n"
+    assert documented_layers(doc) == [["top"], ["low"]]
+    assert layer_violations(units, documented_layers(doc)) == [
+        "low (layer 2) imports top above it (layer 1): jacquard.low.a imports jacquard.top.b (line 2)"]
+    (pkg / "low" / "a.py").write_text("")
+    units = unit_graph(import_graph(pkg))
+    assert find_cycle(units) is None and layer_violations(units, documented_layers(doc)) == []
+    assert layer_violations(units, [["top", "low"], ["low"]]) == ["low is listed 2 times"]
+    assert layer_violations(units, [["top"]]) == ["low is in no layer"]
+
+
+def test_top_level_units_form_no_loop():
+    units = unit_graph(import_graph())
+    assert {"sgt", "service", "learn", "render", "store", "scene", "objects"} <= set(units)
+    cycle = find_cycle(units)
+    if cycle:
+        steps = [units[a][b] for a, b in itertools.pairwise(cycle)]
+        raise AssertionError("loop between units " + " → ".join(cycle) + ":\n  " + "\n  ".join(steps))
+
+
+def test_units_import_only_their_layer_or_below_as_docs_architecture_lists():
+    layers = documented_layers(ARCHITECTURE.read_text(encoding="utf-8"))
+    assert layers[0] == ["cli"] and ["config", "seeds", "errors"] in layers
+    problems = layer_violations(unit_graph(import_graph()), layers)
+    assert not problems, "docs/architecture.md's layers do not hold:\n  " + "\n  ".join(problems)

@@ -31,7 +31,7 @@ def test_default_camera_geometry():
 
 
 def test_plane_depth_values_match_real_jacquard_rows():
-    # Figures measured on the real samples (DESIGN.md): row 0, centre and row 1023.
+    # Figures measured on the real Jacquard samples: row 0, centre and row 1023.
     plane = jacquard_camera().plane_depth()
     assert plane[0, 100] == pytest.approx(1.5743, abs=1e-3)
     assert plane[512, 100] == pytest.approx(1.4999, abs=1e-3)

@@ -17,7 +17,7 @@ import pytest
 import trimesh
 
 import jacquard.pipeline.worker as worker_module
-from jacquard.config import AnnotationConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
 from jacquard.errors import DataError
 from jacquard.generate import generate
 from jacquard.objects.mesh import ObjectError

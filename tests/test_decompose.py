@@ -10,7 +10,7 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from jacquard.config import CoacdParams, DecompositionConfig
+from jacquard.config.objects import CoacdParams, DecompositionConfig
 from jacquard.objects import ObjectConfig, decompose_mesh, prepare_object, resolve_objects
 from jacquard.objects import decompose as decompose_module
 from jacquard.objects.decompose import DecompositionTimeout, clean_hulls, default_cache_dir, is_convex

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -29,7 +31,15 @@ def test_written_files_get_the_mode_open_would_give(tmp_path: Path) -> None:
     written = sorted((tmp_path / "data" / "obj").iterdir())
     assert len(written) == 5  # nothing hidden left behind
     assert {mode(p) for p in [tmp_path / "atomic.txt", *written]} == {mode(plain)}
-    assert mode(plain) & stat.S_IRGRP or mode(plain) == 0o600  # a umask of 077 would make 0600 anyway
+
+
+@pytest.mark.parametrize(("umask", "expected"), [(0o022, 0o644), (0o027, 0o640), (0o077, 0o600)])
+def test_atomic_writes_follow_the_process_umask(tmp_path: Path, umask: int, expected: int) -> None:
+    """In a process started under ``umask``, an atomic write gets what open() would give there."""
+    code = (f"import os; os.umask({umask}); from jacquard.io import write_text_atomic; "
+            f"write_text_atomic({str(tmp_path / 'f.txt')!r}, 'x')")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert mode(tmp_path / "f.txt") == expected
 
 
 def test_version() -> None:

@@ -8,14 +8,10 @@ import numpy as np
 import pytest
 
 from jacquard.camera import jacquard_camera
-from jacquard.config import (
-    AnnotationConfig,
-    FramingConfig,
-    GenerateConfig,
-    ObjectConfig,
-    SamplerConfig,
-    SizeRule,
-)
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.objects import ObjectConfig
+from jacquard.config.sim import FramingConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.framing import frame_pose, in_view, view_fit
 from jacquard.generate import generate
@@ -24,10 +20,10 @@ from jacquard.objects.mesh import ObjectError
 from jacquard.objects.normalize import draw_size, footprint_and_height
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object
-from jacquard.predictions import Prediction
 from jacquard.raycast import MeshRaycaster
 from jacquard.scene import SceneRecord
-from jacquard.sgt import evaluate_sgt
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 from jacquard.sim.settle import ObjectPose, settle
 from jacquard.stats import dataset_stats, framing_figures
 from jacquard.yields import REAL_JACQUARD
@@ -100,14 +96,14 @@ def test_a_size_too_large_for_the_view_is_redrawn_and_recorded():
 
 
 def test_the_size_draw_redraws_until_the_view_fits():
-    rule = SizeRule(law="uniform", size_range=(0.1, 0.9))
+    rule = ObjectConfig(size_law="uniform", size_range_m=(0.1, 0.9))
     rng = np.random.default_rng(0)
     draws = [draw_size(rng, rule, own_size_m=None, min_part_width=None, fits_view=lambda s: s <= 0.4)
              for _ in range(300)]
     assert all(d.longest_side <= 0.4 and d.fits_view for d in draws)
     assert any(d.redraws for d in draws) and max(d.longest_side for d in draws) > 0.35
     never = draw_size(rng, rule, own_size_m=None, min_part_width=None, fits_view=lambda s: False)
-    assert never.fits_view is False and never.redraws == rule.max_redraws
+    assert never.fits_view is False and never.redraws == rule.max_size_redraws
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
 

@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.errors import DataError
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
 from jacquard.grasp import Grasp
-from jacquard.predictions import Prediction
 from jacquard.scene import SceneRecord
 from jacquard.seeds import derive_seed
-from jacquard.sgt import evaluate_sgt
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 
 SMALL = ["--resolution", "128", "--candidates", "60", "--scenes-per-object", "1", "--seed", "0"]
 
@@ -187,6 +188,10 @@ def test_config_file_and_overrides(tmp_path):
 
 
 def test_derive_seed_is_stable():
-    assert derive_seed(0, "a", 1) == derive_seed(0, "a", 1)
+    # The same in a fresh process with another string-hash seed: nothing rests on Python's hash().
+    code = "from jacquard.seeds import derive_seed; print(derive_seed(0, 'a', 1))"
+    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env={**os.environ, "PYTHONHASHSEED": "12345"})
+    assert int(fresh.stdout) == derive_seed(0, "a", 1)
     assert len({derive_seed(0, "a", 1), derive_seed(0, "a", 2), derive_seed(1, "a", 1)}) == 3
     assert derive_seed(3, "builtin-0000-box", 0, "settle") == 2418055993053915405

@@ -23,7 +23,7 @@ from jacquard.learn.evaluate import (
     paired,
     pooled_proportion,
 )
-from jacquard.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
+from jacquard.sgt.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
 
 from .test_generate_sgt import run_cli, small_config
 
@@ -161,7 +161,7 @@ def test_the_baseline_asks_for_the_pad_the_labels_were_tried_with(generated):
 def test_rescaled_predictions_equal_predictions_in_image_pixels(generated, tmp_path):
     """The file path (1024 px, 2 decimals) and in-memory predictions at 128 px agree image by image."""
     from jacquard.learn.evaluate import predictions_in_image_pixels
-    from jacquard.predictions import read_prediction_file
+    from jacquard.sgt.predictions import read_prediction_file
 
     data = EvalData(generated)
     found = read_prediction_file(peer_file(data, tmp_path / "p.txt", shift=3.0))
@@ -177,9 +177,10 @@ def test_rescaled_predictions_equal_predictions_in_image_pixels(generated, tmp_p
 
 
 def outcome(scene: str, success: bool, reason: str, judged: bool = True):
-    from jacquard.sgt import SGTOutcome
+    """A report row: a prediction on ``scene`` and its outcome."""
+    from jacquard.sgt.judge import GraspOutcome
 
-    return SGTOutcome(Prediction(scene, Grasp(1, 1, 0, 5, 2), 0), success, reason, 0.0, judged)
+    return Prediction(scene, Grasp(1, 1, 0, 5, 2), 0), GraspOutcome(success, reason, 0.0, judged)
 
 
 def test_disagreement_counts_judged_trials_by_reason():
@@ -223,7 +224,7 @@ def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
     preds = [Prediction(n, g, i) for i, (n, g) in enumerate(zip(names, made, strict=True))]
     e = evaluate_predictions(data, preds, "both")
     assert [r.correct for r in e.results] == [True, True, False, False]
-    trial = {o.prediction.scene: o for o in e.sgt.outcomes}
+    trial = {p.scene: o for p, o in e.sgt.rows()}
     rejected = [trial[n].reason for n in names[:2]]
     assert all(r.startswith("rejected_") for r in rejected), rejected
     assert not trial[names[3]].success
@@ -234,7 +235,7 @@ def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
     assert figures["sgt_successes_rect_wrong"] == {"count": converse, "of": converse,
                                                    "share": 1.0 if converse else None}
     # The baseline's, on its own rectangles: scene by scene from its results and trials.
-    base_trial = {o.prediction.scene: o for o in e.baseline_sgt.outcomes}
+    base_trial = {p.scene: o for p, o in e.baseline_sgt.rows()}
     right = [r.name for r in e.results if r.baseline_correct]
     failed = [base_trial[n].reason for n in right if not base_trial[n].success]
     base = figures["baseline_rect_correct_sgt_failures"]

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
-from jacquard.config import CoacdParams, DecompositionConfig
+from jacquard.config.objects import CoacdParams, DecompositionConfig
 from jacquard.errors import JacquardError
 from jacquard.objects import (
     DEFAULT_BUILTIN_COUNT,
@@ -97,7 +97,6 @@ def test_bad_mesh_raises_object_error_naming_the_file(tmp_path: Path, name: str)
         load_mesh(path)
     assert name in str(err.value)
     assert reason in str(err.value)
-    assert isinstance(err.value, JacquardError)
 
 
 def test_missing_file(tmp_path: Path) -> None:

@@ -13,15 +13,18 @@ from jacquard.annotate.openings import (
     REAL_RATIO_QUANTILES,
     closing_width_px,
     closing_widths,
+    draw_ratios,
     opening_figures,
+    written_openings,
 )
 from jacquard.annotate.sampler import sample_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.config import GripperConfig, OpeningLaw, PhysicsConfig, SamplerConfig, TrialConfig
+from jacquard.config.annotate import OpeningLaw, SamplerConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import DepthView, Grasp, trial_pose
 from jacquard.sim.settle import ObjectPose
-from jacquard.sim.testing import box
 from jacquard.sim.trial import SceneState, run_trials, simulator_for
+from tests.sim_shapes import box
 from tests.test_sampler import box_scene
 
 
@@ -88,18 +91,19 @@ def test_contact_width_skips_what_is_below_the_fingertips():
 # --- the law ---------------------------------------------------------------------------------------
 def test_law_quantiles_are_those_tabulated():
     law = OpeningLaw(ratio_quantiles=REAL_RATIO_QUANTILES, quantum_px=0)
-    r = law.draw_ratios(np.random.default_rng(7), 40000)
+    r = draw_ratios(law, np.random.default_rng(7), 40000)
     probs = np.linspace(0, 1, len(REAL_RATIO_QUANTILES))
     for p in (0.25, 0.5, 0.75):
         assert np.quantile(r, p) == pytest.approx(np.interp(p, probs, REAL_RATIO_QUANTILES), abs=0.01)
-    assert law.draw_ratios(np.random.default_rng(7), 5).tolist() == law.draw_ratios(
-        np.random.default_rng(7), 5).tolist()
+    # One uniform per ratio, in order: a seed's first draws do not depend on how many are drawn.
+    assert draw_ratios(law, np.random.default_rng(7), 5).tolist() == r[:5].tolist()
+    assert draw_ratios(law, np.random.default_rng(8), 5).tolist() != r[:5].tolist()
     # The default: 1.5 × the width, in 1.5-px steps at 1024 px, never capped.
     d = OpeningLaw()
     w = np.array([10.0, 10.3, 100.0, 300.0])
-    assert d.written(w, d.draw_ratios(np.random.default_rng(0), 4), 1024).tolist() == [15.0, 15.0, 150.0,
-                                                                                        450.0]
-    assert d.written(np.array([10.3]), np.array([1.5]), 512).tolist() == [15.75]  # 0.75-px steps
+    ratios = draw_ratios(d, np.random.default_rng(0), 4)
+    assert written_openings(d, w, ratios, 1024).tolist() == [15.0, 15.0, 150.0, 450.0]
+    assert written_openings(d, np.array([10.3]), np.array([1.5]), 512).tolist() == [15.75]  # 0.75-px steps
     with pytest.raises(ValueError, match="ratio_quantiles: at least two positive"):
         OpeningLaw(ratio_quantiles=(1.5, 1.2))
 

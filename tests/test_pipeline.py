@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jacquard.config import AnnotationConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
 from jacquard.formats.jacquard import JacquardDataset, write_scene
 from jacquard.generate import generate
 from jacquard.objects.source import resolve_objects

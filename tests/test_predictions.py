@@ -4,7 +4,7 @@ import pytest
 
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp
-from jacquard.predictions import Prediction, read_predictions, write_jacquard_output
+from jacquard.sgt.predictions import Prediction, read_predictions, write_jacquard_output
 
 
 def test_peer_jacquard_output_format(tmp_path):

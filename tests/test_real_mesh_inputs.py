@@ -14,12 +14,14 @@ import pytest
 import trimesh
 from PIL import Image
 
-from jacquard.config import AnnotationConfig, GenerateConfig, ObjectConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.objects import ObjectConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
 from jacquard.objects.mesh import load_mesh
 from jacquard.objects.source import ObjectRef, prepare_object
-from jacquard.render.textures import TextureWarning, find_texture, map_file_name, visual_mesh
+from jacquard.objects.visuals import TextureWarning, find_texture, map_file_name, visual_mesh
 from jacquard.scene import SceneRecord
 
 SIZE = 0.10  # every object is drawn 10 cm long: small enough for the gripper everywhere

@@ -27,16 +27,18 @@ if importlib.util.find_spec("bpy") is None:  # not imported here: the renderer s
     pytest.skip("needs Blender as a Python module (bpy)", allow_module_level=True)
 
 from jacquard.camera import Camera, Intrinsics
-from jacquard.config import AnnotationConfig, GenerateConfig, RenderConfig, SamplerConfig, StereoConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.render import RenderConfig, StereoConfig
 from jacquard.cpus import process_cpu_count
 from jacquard.generate import generate
 from jacquard.objects.source import ObjectRef, prepare_object, resolve_objects
 from jacquard.objects.types import PreparedObject
+from jacquard.objects.visuals import TextureWarning, corner_normals, visual_mesh
 from jacquard.raycast import MeshRaycaster
 from jacquard.render.blender import BlenderRenderer, RenderError, blender_camera, blender_user_dir
 from jacquard.render.materials import IR_ALBEDO, draw_look
 from jacquard.render.rig import ir_cameras, projector_pose
-from jacquard.render.textures import TextureWarning, corner_normals, visual_mesh
 from jacquard.scene import SceneRecord
 from jacquard.sim.settle import ObjectPose
 

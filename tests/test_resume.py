@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.config import AnnotationConfig, DecompositionConfig, GenerateConfig, ObjectConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.objects import DecompositionConfig, ObjectConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
 from jacquard.pipeline.card import CARD, read_card

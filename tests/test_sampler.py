@@ -4,7 +4,7 @@ import pytest
 from jacquard.annotate.dedup import deduplicate
 from jacquard.annotate.sampler import edge_pairs, probability_map, sample_candidates, sample_uniform
 from jacquard.camera import jacquard_camera
-from jacquard.config import DedupConfig, SamplerConfig
+from jacquard.config.annotate import DedupConfig, SamplerConfig
 from jacquard.grasp import Grasp, angle_difference
 
 

@@ -11,12 +11,12 @@ from fastapi.testclient import TestClient
 from jacquard.errors import DataError
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.learn.evaluate import EvalData, evaluate_predictions, predictions_in_image_pixels
-from jacquard.predictions import read_prediction_file
 from jacquard.service.app import create_app
-from jacquard.service.db import SCHEMA_VERSION, Store, StoredOutcome
+from jacquard.service.db import SCHEMA_VERSION, StoredOutcome, SubmissionDB
 from jacquard.service.settings import ServiceSettings
-from jacquard.service.trials import SceneCache, judge_grasps, load_scene
-from jacquard.sgt import sgt_file
+from jacquard.sgt.judge import SceneCache, judge_grasps, load_scene
+from jacquard.sgt.predictions import read_prediction_file
+from jacquard.sgt.report import sgt_file
 
 from .service_helpers import LOOPBACK, csv_text, make_dataset, mixed_predictions, wait_until_done
 
@@ -64,9 +64,9 @@ def test_submission_gives_the_same_outcomes_as_jacquard_sgt(client, root, tmp_pa
     assert summary["success_rate"] == report.success_rate
     served = all_outcomes(client, summary["id"], page=7)  # several pages
     assert [o["index"] for o in served] == list(range(len(preds)))
-    for o, expected in zip(served, report.outcomes, strict=True):
-        assert o["scene"] == expected.prediction.scene
-        assert o["grasp"] == list(expected.prediction.grasp.as_tuple())
+    for o, (prediction, expected) in zip(served, report.rows(), strict=True):
+        assert o["scene"] == prediction.scene
+        assert o["grasp"] == list(prediction.grasp.as_tuple())
         assert (o["judged"], o["reason"]) == (expected.judged, expected.reason)
         if expected.judged:
             assert (o["success"], o["lift"]) == (expected.success, expected.lift)  # bit for bit
@@ -82,9 +82,9 @@ def test_submission_gives_the_same_outcomes_as_jacquard_sgt(client, root, tmp_pa
     assert {r.name: r.correct for r in ev.results} == {n: by_scene[n]["rect_correct"] for n in data.names()}
     assert by_scene["0_nosuchobject"]["rect_correct"] is None
     for name, s in by_scene.items():
-        mine = [o for o in report.outcomes if o.prediction.scene == name]
+        mine = [(p, o) for p, o in report.rows() if p.scene == name]
         assert (s["predictions"], s["done"], s["successes"]) == (len(mine), len(mine),
-                                                                 sum(o.success for o in mine))
+                                                                 sum(o.success for _, o in mine))
 
 
 def test_trials_endpoint_matches_sgt_and_reuses_the_warm_scene(client, root, tmp_path):
@@ -93,15 +93,15 @@ def test_trials_endpoint_matches_sgt_and_reuses_the_warm_scene(client, root, tmp
     path.write_text(csv_text(preds))
     report = sgt_file(root, path)
     for name in {p.scene for p in preds}:
-        mine = [o for o in report.outcomes if o.prediction.scene == name]
+        mine = [(p, o) for p, o in report.rows() if p.scene == name]
         for start in range(0, len(mine), 50):
             chunk = mine[start:start + 50]
             r = client.post("/api/v1/trials", json={"scene": name, "grasps": [
-                list(o.prediction.grasp.as_tuple()) for o in chunk]})
+                list(p.grasp.as_tuple()) for p, _ in chunk]})
             assert r.status_code == 200, r.text
             assert r.json()["scene"] == name
             assert r.json()["outcomes"] == [{"success": o.success, "reason": o.reason, "lift": o.lift}
-                                            for o in chunk]
+                                            for _, o in chunk]
 
 
 def test_scene_cache_keeps_scenes_and_gives_the_same_outcomes(root):
@@ -150,7 +150,7 @@ def test_endpoint_shapes_listing_and_paging(client, root):
 
 
 def test_store_keeps_one_outcome_per_prediction_and_refuses_a_newer_schema(tmp_path):
-    store = Store(tmp_path / "s.sqlite")
+    store = SubmissionDB(tmp_path / "s.sqlite")
     assert store.journal_mode == "wal"
     store.add_submission("a" * 16, "f", "csv", None, [("0_x", (1.0, 2.0, 3.0, 4.0, 5.0))] * 3,
                          {"0_x": True}, 1.0, 1)
@@ -170,7 +170,7 @@ def test_store_keeps_one_outcome_per_prediction_and_refuses_a_newer_schema(tmp_p
     conn.commit()
     conn.close()
     with pytest.raises(DataError, match="newer"):
-        Store(tmp_path / "s.sqlite")
+        SubmissionDB(tmp_path / "s.sqlite")
 
 
 @pytest.mark.slow
@@ -188,7 +188,7 @@ def test_ray_executor_gives_the_same_outcomes(root, tmp_path):
         served = all_outcomes(c, summary["id"], page=500)
         assert [(o["reason"], o["lift"]) for o in served] == [
             (o.reason, o.lift if o.judged else None) for o in report.outcomes]
-        one = report.outcomes[0]
-        r = c.post("/api/v1/trials", json={"scene": one.prediction.scene,
-                                           "grasps": [list(one.prediction.grasp.as_tuple())]})
+        first, one = next(report.rows())
+        r = c.post("/api/v1/trials", json={"scene": first.scene,
+                                           "grasps": [list(first.grasp.as_tuple())]})
         assert r.json()["outcomes"] == [{"success": one.success, "reason": one.reason, "lift": one.lift}]

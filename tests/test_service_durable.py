@@ -10,9 +10,9 @@ import httpx
 import pytest
 
 from jacquard.formats.jacquard import JacquardDataset
-from jacquard.predictions import Prediction
-from jacquard.service.db import Store
-from jacquard.sgt import evaluate_sgt
+from jacquard.service.db import SubmissionDB
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 
 from .service_helpers import ServerProcess, csv_text, make_dataset, wait_until_done
 
@@ -51,7 +51,7 @@ def test_sigkill_mid_job_then_restart_completes_with_exactly_one_outcome_each(tm
             time.sleep(0.1)
     finally:
         server.stop()
-    store = Store(db)
+    store = SubmissionDB(db)
     before = store.summary(sid)
     assert before["status"] == "running" and 0 < before["done"] < len(preds)
     server = ServerProcess(root, db, workers=1).wait_ready()
@@ -93,4 +93,4 @@ def test_a_killed_worker_is_replaced_and_its_unit_run_again(tmp_path):
         assert r.status_code == 200 and r.json()["outcomes"][0]["success"]
     finally:
         server.stop()
-    assert Store(db).outcome_counts(sid) == (len(preds), len(preds))
+    assert SubmissionDB(db).outcome_counts(sid) == (len(preds), len(preds))

@@ -21,8 +21,8 @@ from PIL import Image
 
 from jacquard.formats.jacquard import JacquardDataset, group_grasps
 from jacquard.grasp import Grasp
-from jacquard.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
-from jacquard.sgt import sgt_file
+from jacquard.sgt.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
+from jacquard.sgt.report import sgt_file
 from jacquard.visualize import FAILURE_COLOUR, SUCCESS_COLOUR
 
 from .test_service_scenes import generated_dataset
@@ -192,7 +192,7 @@ def test_page_uploads_a_file_and_shows_sgt_success_rate_and_drawn_scenes(dataset
         for scene in api["scenes"]:
             picture = shown_picture(driver, scene["scene"])
             assert picture.shape == (64, 64, 3)
-            mine = [o for o in expected.outcomes if o.prediction.scene == scene["scene"]]
+            mine = [o for p, o in expected.rows() if p.scene == scene["scene"]]
             successes = sum(o.success for o in mine)
             assert (pixels(picture, SUCCESS_COLOUR) > 5) == (successes > 0), scene
             assert (pixels(picture, FAILURE_COLOUR) > 5) == (successes < len(mine)), scene

@@ -389,10 +389,10 @@ def test_limits_come_from_a_toml_file_with_the_options_on_top(tmp_path):
 def test_a_version_1_store_gains_owners_and_its_submissions_stay_for_admins(tmp_path):
     import sqlite3
 
-    from jacquard.service.db import SCHEMA_VERSION, Store
+    from jacquard.service.db import SCHEMA_VERSION, SubmissionDB
 
     path = tmp_path / "v1.sqlite"
-    store = Store(path)
+    store = SubmissionDB(path)
     store.add_submission("b" * 16, "old.csv", "csv", None, [("0_x", (1.0, 2.0, 3.0, 4.0, 5.0))], {}, None, 0)
     store.close()
     conn = sqlite3.connect(path)  # as version 1 wrote it: no owner column
@@ -401,20 +401,20 @@ def test_a_version_1_store_gains_owners_and_its_submissions_stay_for_admins(tmp_
     conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
     conn.commit()
     conn.close()
-    store = Store(path)
+    store = SubmissionDB(path)
     assert store._conn().execute("SELECT value FROM meta").fetchone()[0] == str(SCHEMA_VERSION)
     assert store.summary("b" * 16)["filename"] == "old.csv" and store.owner("b" * 16) is None
     assert store.summary("b" * 16, owner="token:someone") is None and store.summaries(owner="token:x") == []
 
 
 def test_a_job_loaded_a_page_at_a_time_gets_every_outcome_as_jacquard_sgt(root, tmp_path):
-    from jacquard.service.db import Store
+    from jacquard.service.db import SubmissionDB
     from jacquard.service.jobs import JobRunner, make_executor
-    from jacquard.sgt import evaluate_sgt
+    from jacquard.sgt.report import evaluate_sgt
 
     preds = [p for p in mixed_predictions(root, random_per_scene=3) if p.scene != "0_nosuchobject"][:23]
     preds.append(mixed_predictions(root)[-1])  # an unknown scene, in the last page
-    store = Store(tmp_path / "paged.sqlite")
+    store = SubmissionDB(tmp_path / "paged.sqlite")
     store.add_submission("c" * 16, "p.csv", "csv", None, [(p.scene, p.grasp.as_tuple()) for p in preds],
                          {}, None, 0, owner="token:x")
     runner = JobRunner(store, ServiceDataset(root), make_executor("local", root, 1), 1, load_page=5)

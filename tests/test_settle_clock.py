@@ -9,7 +9,8 @@ import time
 
 import numpy as np
 
-from jacquard.config import GenerateConfig, SettleConfig
+from jacquard.config.generate import GenerateConfig
+from jacquard.config.sim import SettleConfig
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.stages import prepare_scene_object
 from jacquard.sim.settle import SettleResult, settle

@@ -12,12 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.errors import DataError, SceneRebuildError, UnknownSceneError
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.generate import generate
-from jacquard.predictions import Prediction
-from jacquard.sgt import evaluate_sgt, load_scene
+from jacquard.sgt.judge import load_scene
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 
 RES = 128
 
@@ -100,12 +102,12 @@ def test_error_types_not_messages_decide_why_a_scene_is_unjudged(dataset, tmp_pa
     hulls.write_bytes(bytes(data))
     ds = JacquardDataset(root)
     with pytest.raises(UnknownSceneError):
-        load_scene(ds, "0_missing")  # the word "missing" in a message no longer decides anything
+        load_scene(root, ds.scene("0_missing"))  # the word "missing" in a message no longer decides anything
     with pytest.raises(SceneRebuildError, match="damaged"):
-        load_scene(ds, second)
+        load_scene(root, ds.scene(second))
     assert issubclass(UnknownSceneError, DataError) and issubclass(SceneRebuildError, DataError)
-    _, obj, depth = load_scene(ds, first)
-    assert obj.name in first and depth.shape == (RES, RES)
+    loaded = load_scene(root, ds.scene(first))
+    assert loaded.obj.name in first and loaded.depth.shape == (RES, RES)
     g = ds.scene(first).grasps[0]
     report = evaluate_sgt(root, [Prediction(first, g, 0), Prediction(second, g, 1)])
     assert (report.trials, report.unjudged, report.success_rate) == (1, 1, 1.0)

@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import ModelError, build_model
 from jacquard.sim.script import Outcome, Schedule
 from jacquard.sim.settle import ObjectPose, SettleError, settle
-from jacquard.sim.testing import box, cylinder, l_shape
 from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
+from tests.sim_shapes import box, cylinder, l_shape
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -337,7 +337,7 @@ import hashlib, numpy as np
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.settle import settle
-from jacquard.sim.testing import box
+from tests.sim_shapes import box
 from jacquard.sim.trial import GraspSimulator
 obj = box(0.05, 0.04, 0.03)
 pose = settle(obj, 11).require().pose

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from jacquard.config import SizeRule
 from jacquard.objects import ObjectConfig, ObjectError, prepare_object, resolve_objects
 from jacquard.objects.normalize import draw_size, graspable_width
 from jacquard.stats import dataset_stats
@@ -18,7 +17,7 @@ from jacquard.yields import REAL_JACQUARD
 LO, HI = 0.08, 0.90
 
 
-def sizes(rule: SizeRule, n: int, seed: int = 0, width: float | None = None) -> np.ndarray:
+def sizes(rule: ObjectConfig, n: int, seed: int = 0, width: float | None = None) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return np.array([draw_size(rng, rule, own_size_m=None, min_part_width=width).longest_side
                      for _ in range(n)])
@@ -26,26 +25,26 @@ def sizes(rule: SizeRule, n: int, seed: int = 0, width: float | None = None) -> 
 
 @pytest.mark.parametrize("q", [0.1, 0.25, 0.5, 0.75, 0.9])
 def test_uniform_law_quantiles(q: float) -> None:
-    drawn = sizes(SizeRule("uniform", (LO, HI), gripper_fit=False), 4000)
+    drawn = sizes(ObjectConfig(size_law="uniform", size_range_m=(LO, HI), gripper_fit=False), 4000)
     assert np.quantile(drawn, q) == pytest.approx(LO + q * (HI - LO), abs=0.02)
 
 
 @pytest.mark.parametrize("q", [0.1, 0.25, 0.5, 0.75, 0.9])
 def test_log_uniform_law_quantiles(q: float) -> None:
-    drawn = sizes(SizeRule("log-uniform", (LO, HI), gripper_fit=False), 4000)
+    drawn = sizes(ObjectConfig(size_law="log-uniform", size_range_m=(LO, HI), gripper_fit=False), 4000)
     assert np.quantile(drawn, q) == pytest.approx(LO * (HI / LO) ** q, rel=0.04)
     assert drawn.min() >= LO and drawn.max() <= HI
 
 
 def test_laws_are_seeded() -> None:
-    rule = SizeRule("log-uniform", (LO, HI))
+    rule = ObjectConfig(size_law="log-uniform", size_range_m=(LO, HI))
     assert np.array_equal(sizes(rule, 50, seed=3, width=0.3), sizes(rule, 50, seed=3, width=0.3))
     assert not np.array_equal(sizes(rule, 50, seed=3), sizes(rule, 50, seed=4))
 
 
 def test_gripper_fit_redraws_sizes_that_fit_nowhere() -> None:
     """An object 0.3 × its longest side thick everywhere fits the 8.5 cm width up to 28.3 cm."""
-    rule = SizeRule("log-uniform", (LO, HI), gripper_fit=True, fit_width=0.085)
+    rule = ObjectConfig(size_law="log-uniform", size_range_m=(LO, HI), gripper_fit=True, fit_width_m=0.085)
     rng = np.random.default_rng(1)
     draws = [draw_size(rng, rule, own_size_m=None, min_part_width=0.3) for _ in range(500)]
     longest = np.array([d.longest_side for d in draws])
@@ -56,12 +55,13 @@ def test_gripper_fit_redraws_sizes_that_fit_nowhere() -> None:
     # What is kept follows the law restricted to the sizes that fit.
     limit = 0.085 / 0.3
     assert np.median(longest) == pytest.approx(LO * (limit / LO) ** 0.5, rel=0.06)
-    off = SizeRule("log-uniform", (LO, HI), gripper_fit=False)
+    off = ObjectConfig(size_law="log-uniform", size_range_m=(LO, HI), gripper_fit=False)
     assert sizes(off, 500, seed=1, width=0.3).max() > limit  # without the fit, big sizes stay
 
 
 def test_gripper_fit_falls_back_to_the_sizes_that_fit_and_gives_up_only_when_none_does() -> None:
-    rule = SizeRule("uniform", (LO, HI), gripper_fit=True, fit_width=0.085, max_redraws=0)
+    rule = ObjectConfig(size_law="uniform", size_range_m=(LO, HI), gripper_fit=True, fit_width_m=0.085,
+                        max_size_redraws=0)
     d = draw_size(np.random.default_rng(0), rule, own_size_m=None, min_part_width=1.0)  # a cube
     assert d.fits and LO <= d.longest_side <= 0.085 and d.redraws == 1
     never = draw_size(np.random.default_rng(0), rule, own_size_m=None, min_part_width=2.0)
@@ -69,7 +69,7 @@ def test_gripper_fit_falls_back_to_the_sizes_that_fit_and_gives_up_only_when_non
 
 
 def test_metric_law_uses_the_unit_and_clamps() -> None:
-    rule = SizeRule("metric", (LO, HI))
+    rule = ObjectConfig(size_law="metric", size_range_m=(LO, HI))
     def metric(own: float) -> float:
         return draw_size(np.random.default_rng(0), rule, own_size_m=own, min_part_width=None).longest_side
 

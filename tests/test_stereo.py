@@ -14,7 +14,8 @@ import pytest
 import trimesh
 
 from jacquard.camera import Camera, jacquard_camera
-from jacquard.config import GripperConfig, PhysicsConfig, SettleConfig, SGMConfig, StereoConfig, TrialConfig
+from jacquard.config.render import SGMConfig, StereoConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster, pose_matrix
 from jacquard.render.ir_raycast import first_hits, projector_pattern, render_ir_pair

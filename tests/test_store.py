@@ -17,15 +17,15 @@ import pytest
 import trimesh
 from PIL import Image
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import DepthView, trial_pose
 from jacquard.objects.source import resolve_objects
+from jacquard.objects.visuals import source_visuals
 from jacquard.pipeline.stages import prepare_scene_object
-from jacquard.predictions import Prediction
-from jacquard.render.textures import source_visuals
 from jacquard.scene import Scene, SceneRecord
-from jacquard.sgt import evaluate_sgt
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 from jacquard.sim.trial import SceneState, run_trials
 from jacquard.store import STORE_DIR, StoredObject, load_object, put_object
 
@@ -249,10 +249,10 @@ def test_rerender_draws_the_stored_surface_without_the_source(made, tmp_path, mo
     """`jacquard render` from the store: the OBJ's texture is drawn though the mesh is gone."""
     import warnings
 
-    from jacquard.config import RenderSettings
+    from jacquard.config.render import RenderSettings
+    from jacquard.objects.visuals import TextureWarning
     from jacquard.render.images import render_images
     from jacquard.render.rerender import rerender_scene
-    from jacquard.render.textures import TextureWarning
 
     monkeypatch.setenv("JACQUARD_CACHE", str(made["cache"]))
     root = tmp_path / "data"

@@ -15,7 +15,8 @@ import pytest
 
 from jacquard.annotate import annotate as annotate_module
 from jacquard.annotate.annotate import Annotation, annotate_scene, top_up_sizes
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.objects.source import prepare_object, resolve_objects
 from jacquard.pipeline.stages import scene_at_rest
 from jacquard.scene import Scene

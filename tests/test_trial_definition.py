@@ -14,16 +14,16 @@ import numpy as np
 import pytest
 
 from jacquard.camera import jacquard_camera
-from jacquard.config import TrialConfig
+from jacquard.config.sim import TrialConfig
 from jacquard.formats.jacquard import JacquardDataset
 from jacquard.grasp import DOWN, DepthView, Grasp, GraspPose, trial_pose
-from jacquard.predictions import Prediction
 from jacquard.scene import SceneRecord
-from jacquard.sgt import evaluate_sgt
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
 from jacquard.sim.reject import GUARD_PROBE
 from jacquard.sim.script import Outcome
-from jacquard.sim.testing import bench, box, on_plane
 from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
+from tests.sim_shapes import bench, box, on_plane
 
 V1 = TrialConfig(approach_axis="surface_normal", grasp_height="centre_pixel", guarded_approach=False)
 CUBE = 0.05

@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.script import Outcome, Schedule
-from jacquard.sim.testing import bench, box, on_plane, ring
 from jacquard.sim.trial import GraspSimulator, SceneState, TrialResult, run_trials
+from tests.sim_shapes import bench, box, on_plane, ring
 
 DOWN = (0.0, 0.0, -1.0)
 CUBE = 0.05  # side of the test cube, m

@@ -12,7 +12,8 @@ import trimesh
 from typer.testing import CliRunner
 
 from jacquard.cli import app
-from jacquard.config import AnnotationConfig, GenerateConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.generate import generate
 from jacquard.pipeline.card import read_card
 from jacquard.stats import dataset_stats

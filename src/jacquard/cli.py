@@ -2,16 +2,34 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
+from collections.abc import Callable, Sequence
 from importlib.metadata import version as package_version
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from jacquard.config.annotate import SamplerConfig
+from jacquard.config.generate import EXECUTORS, GenerateConfig
+from jacquard.config.learn import (
+    DATASET_FORMATS,
+    DEFAULT_INPUT_SIZE,
+    DEPTHS,
+    INPUT_KINDS,
+    METRICS,
+    MODEL_NAMES,
+    SPLIT_KINDS,
+    TrainConfig,
+)
+from jacquard.config.objects import SIZE_LAWS, ObjectConfig
+from jacquard.config.render import IR_MODES, RenderConfig, RenderSettings
 from jacquard.errors import JacquardError
+from jacquard.service.settings import Limits
 
 app = typer.Typer(
     name="jacquard",
@@ -22,6 +40,34 @@ app = typer.Typer(
 )
 console = Console()
 err_console = Console(stderr=True)
+
+
+def _shown(value: Any) -> str:
+    return "none" if value is None else str(value)
+
+
+def _model_sizes(_: Any) -> str:
+    return "each model's own: " + ", ".join(f"{k} {v} px" for k, v in DEFAULT_INPUT_SIZE.items())
+
+
+def about(model: type, name: str, choices: Sequence[str] = (), shown: Callable[[Any], str] = _shown) -> str:
+    """The help of an option that sets ``model``'s field ``name`` (a pydantic model's, or a dataclass
+    field with ``metadata["help"]``): the setting's own description, its choices and its default, so
+    that the help never repeats them by hand."""
+    if dataclasses.is_dataclass(model):
+        found = {f.name: f for f in dataclasses.fields(model)}[name]
+        description, default = found.metadata["help"], found.default
+    else:
+        found = model.model_fields[name]
+        description, default = found.description or name, found.get_default(call_default_factory=True)
+    text = description[:1].upper() + description[1:]
+    if choices:
+        text += f"; one of {', '.join(choices)}"
+    return f"{text} (default: {shown(default)})."
+
+
+def _megabytes(n: int) -> str:
+    return f"{n / 2**20:g} MB"
 
 
 def _print_version(value: bool) -> None:
@@ -75,34 +121,33 @@ def generate(
         "builtin", "--objects", help="builtin[:N], a folder of meshes, or a ShapeNetSem root."
     ),
     out: Path = typer.Option(Path("jacquard-data"), "--out", help="Output dataset root."),
-    scenes_per_object: int | None = typer.Option(None, "--scenes-per-object", min=1, help="Default 5."),
-    candidates: int | None = typer.Option(None, "--candidates", min=1, help="Candidates per scene (2000)."),
-    resolution: int | None = typer.Option(None, "--resolution", min=16, help="Image size in pixels (1024)."),
-    seed: int | None = typer.Option(None, "--seed", help="Global seed (0)."),
+    scenes_per_object: int | None = typer.Option(None, "--scenes-per-object", min=1,
+                                                 help=about(GenerateConfig, "scenes_per_object")),
+    candidates: int | None = typer.Option(None, "--candidates", min=1,
+                                          help=about(SamplerConfig, "candidates")),
+    resolution: int | None = typer.Option(None, "--resolution", min=16,
+                                          help=about(GenerateConfig, "resolution")),
+    seed: int | None = typer.Option(None, "--seed", help=about(GenerateConfig, "seed")),
     config_file: Path | None = typer.Option(None, "--config", help="TOML with any setting of any stage."),
     no_render: bool = typer.Option(False, "--no-render", help="Geometry only: ray-cast depth and mask."),
     workers: int | None = typer.Option(
         None, "--workers", min=1, help="Worker processes (or Ray actors); default: this machine's cores."),
-    executor: str = typer.Option("local", "--executor", help="local (process pool) or ray."),
+    executor: str = typer.Option("local", "--executor", help=f"Where scenes run: {' or '.join(EXECUTORS)} "
+                                 "(worker processes here, or Ray actors)."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
     shard: str | None = typer.Option(None, "--shard", help="i/N: this run does a deterministic 1/N."),
     retry_failed: bool = typer.Option(False, "--retry-failed",
                                       help="Redo scenes recorded as failed or crashed."),
-    size_law: str | None = typer.Option(
-        None, "--size-law", help="log-uniform (default, closest to real Jacquard), uniform (the paper's "
-        "words) or metric (the mesh's own size, clamped to the range)."),
-    unit: float | None = typer.Option(
-        None, "--unit", min=0.0, help="Metres per file unit of a folder's meshes (for --size-law metric)."),
-    gripper_fit: bool | None = typer.Option(
-        None, "--gripper-fit/--no-gripper-fit",
-        help="Redraw a size at which no part of the object fits the gripper (default on)."),
+    size_law: str | None = typer.Option(None, "--size-law", help=about(ObjectConfig, "size_law", SIZE_LAWS)),
+    unit: float | None = typer.Option(None, "--unit", min=0.0, help=about(ObjectConfig, "unit")),
+    gripper_fit: bool | None = typer.Option(None, "--gripper-fit/--no-gripper-fit",
+                                            help=about(ObjectConfig, "gripper_fit")),
 ) -> None:
     """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files.
 
     Re-running the same command resumes: finished scenes are skipped. A bug in the code stops the run
     with its traceback (exit code 3); a worker that dies costs only its scene (``crashed``).
     """
-    from jacquard.config import GenerateConfig
     from jacquard.generate import generate as run
     from jacquard.pipeline.executors import default_workers
     from jacquard.pipeline.failures import EXIT_BUG, RunStopped
@@ -113,8 +158,7 @@ def generate(
         parse_shard(shard)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="--shard") from None
-    if executor not in ("local", "ray"):
-        raise typer.BadParameter("choose local or ray", param_hint="--executor")
+    _check_choice(executor, EXECUTORS, "--executor")
 
     config = GenerateConfig.load(config_file, {
         "seed": seed, "scenes_per_object": scenes_per_object, "resolution": resolution,
@@ -141,14 +185,13 @@ def render(
     scenes: list[Path] = typer.Argument(..., help="scene.json files (or any file or prefix of a scene)."),
     out: Path | None = typer.Option(None, "--out", help="Write into this root instead of in place."),
     resolution: int | None = typer.Option(None, "--resolution", min=16, help="Another resolution (px)."),
-    samples: int | None = typer.Option(None, "--samples", min=1, help="Cycles samples for RGB (2)."),
-    ir: str | None = typer.Option(None, "--ir", help="raycast (default) or blender: how IR is rendered."),
+    samples: int | None = typer.Option(None, "--samples", min=1, help=about(RenderConfig, "samples")),
+    ir: str | None = typer.Option(None, "--ir", help=about(RenderSettings, "ir", IR_MODES)),
     config_file: Path | None = typer.Option(None, "--config", help="TOML; its [render] table is used."),
 ) -> None:
     """Re-render existing scenes (RGB and stereo depth) from their scene.json."""
     from rich.progress import track
 
-    from jacquard.config import GenerateConfig
     from jacquard.render.rerender import rerender_scene
 
     settings = GenerateConfig.load(config_file, {
@@ -178,15 +221,13 @@ def sgt(
     """
     from rich.progress import Progress
 
-    from jacquard.predictions import read_prediction_file
-    from jacquard.sgt import evaluate_sgt
+    from jacquard.sgt.predictions import read_prediction_file
+    from jacquard.sgt.report import evaluate_file
 
     found = read_prediction_file(predictions, fmt)
     with Progress(console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("simulated grasp trials", total=len(found.predictions))
-        report = evaluate_sgt(dataset, found.predictions, lambda n: bar.advance(task, n),
-                              resolution=resolution, assumed_resolution=found.resolution,
-                              source=str(found.path))
+        report = evaluate_file(dataset, found, resolution, lambda n: bar.advance(task, n))
     if out is not None:
         report.write_csv(out)
     if as_json:
@@ -237,29 +278,42 @@ def _check_choice(value: str, choices: tuple[str, ...], hint: str) -> None:
         raise typer.BadParameter(f"choose from {', '.join(choices)}", param_hint=hint)
 
 
+# The options train and crossval share: each a TrainConfig setting, with its own help and default.
+TRAIN_FORMAT = typer.Option(None, "--format", help=about(TrainConfig, "fmt", DATASET_FORMATS))
+TRAIN_MODEL = typer.Option(None, "--model", help=about(TrainConfig, "model", MODEL_NAMES))
+TRAIN_INPUT = typer.Option(None, "--input", help=about(TrainConfig, "input_kind", INPUT_KINDS))
+TRAIN_INPUT_SIZE = typer.Option(None, "--input-size", min=16,
+                                help=about(TrainConfig, "input_size", shown=_model_sizes))
+TRAIN_DEPTH = typer.Option(None, "--depth", help=about(TrainConfig, "depth", DEPTHS))
+TRAIN_SPLIT = typer.Option(None, "--split", help=about(TrainConfig, "split", SPLIT_KINDS))
+TRAIN_BATCH = typer.Option(None, "--batch", min=1, help=about(TrainConfig, "batch"))
+TRAIN_SEED = typer.Option(None, "--seed", help=about(TrainConfig, "seed"))
+TRAIN_AUGMENT = typer.Option(None, "--augment/--no-augment",
+                             help=about(TrainConfig, "augment"))
+
+
 @app.command()
 def train(
     data: Path = typer.Option(..., "--data", help="Dataset root to train on."),
-    fmt: str | None = typer.Option(None, "--format", help="jacquard (default) or cornell."),
-    model: str | None = typer.Option(None, "--model", help="grconv (default, GR-ConvNet family) or alexnet."),
-    input_kind: str | None = typer.Option(None, "--input", help="rgb, depth or rgbd (default)."),
-    input_size: int | None = typer.Option(None, "--input-size", min=16, help="Input px (model default 224)."),
-    depth: str | None = typer.Option(None, "--depth", help="perfect (default) or stereo depth."),
-    split: str | None = typer.Option(None, "--split", help="object (default) or image-wise split."),
-    folds: int | None = typer.Option(None, "--folds", min=2, help="Folds of the split (5)."),
-    fold: int | None = typer.Option(None, "--fold", min=0, help="The held-out fold (0)."),
-    iterations: int | None = typer.Option(None, "--iterations", min=1, help="Training iterations (1000)."),
-    batch: int | None = typer.Option(None, "--batch", min=1, help="Images per iteration (8)."),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of split, initialisation and data order (0)."),
-    augment: bool | None = typer.Option(None, "--augment/--no-augment", help="Augmentation (default on)."),
-    textures: Path | None = typer.Option(None, "--textures", help="Folder of background images."),
-    pretrained: Path | None = typer.Option(None, "--pretrained", help="torchvision AlexNet state dict."),
+    fmt: str | None = TRAIN_FORMAT,
+    model: str | None = TRAIN_MODEL,
+    input_kind: str | None = TRAIN_INPUT,
+    input_size: int | None = TRAIN_INPUT_SIZE,
+    depth: str | None = TRAIN_DEPTH,
+    split: str | None = TRAIN_SPLIT,
+    folds: int | None = typer.Option(None, "--folds", min=2, help=about(TrainConfig, "folds")),
+    fold: int | None = typer.Option(None, "--fold", min=0, help=about(TrainConfig, "fold")),
+    iterations: int | None = typer.Option(None, "--iterations", min=1, help=about(TrainConfig, "iterations")),
+    batch: int | None = TRAIN_BATCH,
+    seed: int | None = TRAIN_SEED,
+    augment: bool | None = TRAIN_AUGMENT,
+    textures: Path | None = typer.Option(None, "--textures", help=about(TrainConfig, "textures")),
+    pretrained: Path | None = typer.Option(None, "--pretrained", help=about(TrainConfig, "pretrained")),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
     out: Path = typer.Option(Path("run"), "--out", help="Run folder (must be empty unless --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
 ) -> None:
     """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
-    from jacquard.learn.train import TrainConfig
     from jacquard.learn.train import train as run_training
     from jacquard.progress import print_training_summary, training_progress
 
@@ -300,7 +354,7 @@ def evaluate(
     A run is evaluated on the held-out part of its split when --data is the data it trained on, and on
     every image otherwise.
     """
-    _check_choice(metric, ("rect", "sgt", "both"), "--metric")
+    _check_choice(metric, METRICS, "--metric")
     if (checkpoint is None) == (predictions is None):
         raise typer.BadParameter("give exactly one of --checkpoint RUN_DIR or --predictions FILE")
     if checkpoint is not None:
@@ -311,7 +365,7 @@ def evaluate(
         what = f"{checkpoint} on {'the held-out part of ' if heldout else ''}{data}"
     else:
         from jacquard.learn.evaluate import EvalData, evaluate_predictions, predictions_in_image_pixels
-        from jacquard.predictions import read_prediction_file
+        from jacquard.sgt.predictions import read_prediction_file
 
         dataset = EvalData(data, fmt or "jacquard")
         preds = predictions_in_image_pixels(read_prediction_file(predictions), dataset, resolution)
@@ -349,34 +403,36 @@ def predict(
 @app.command()
 def crossval(
     data: Path = typer.Option(..., "--data", help="Dataset root."),
-    fmt: str = typer.Option("jacquard", "--format", help="jacquard or cornell."),
-    model: str = typer.Option("grconv", "--model", help="grconv or alexnet."),
-    input_kind: str = typer.Option("rgbd", "--input", help="rgb, depth or rgbd."),
-    input_size: int | None = typer.Option(None, "--input-size", min=16, help="Input px (model default)."),
-    depth: str = typer.Option("perfect", "--depth", help="perfect or stereo."),
-    split: str = typer.Option("object", "--split", help="object or image."),
-    folds: int = typer.Option(5, "--folds", min=2, help="Folds: one training per fold."),
-    iterations: int = typer.Option(1000, "--iterations", min=1, help="Iterations per fold."),
-    batch: int = typer.Option(8, "--batch", min=1, help="Images per iteration."),
-    seed: int = typer.Option(0, "--seed", help="Seed."),
-    augment: bool = typer.Option(True, "--augment/--no-augment", help="Augmentation."),
-    metric: str = typer.Option("both", "--metric", help="rect, sgt or both."),
+    fmt: str | None = TRAIN_FORMAT,
+    model: str | None = TRAIN_MODEL,
+    input_kind: str | None = TRAIN_INPUT,
+    input_size: int | None = TRAIN_INPUT_SIZE,
+    depth: str | None = TRAIN_DEPTH,
+    split: str | None = TRAIN_SPLIT,
+    folds: int | None = typer.Option(None, "--folds", min=2, help=about(TrainConfig, "folds")
+                                     + " One training per fold."),
+    iterations: int | None = typer.Option(None, "--iterations", min=1, help=about(TrainConfig, "iterations")
+                                          + " Per fold."),
+    batch: int | None = TRAIN_BATCH,
+    seed: int | None = TRAIN_SEED,
+    augment: bool | None = TRAIN_AUGMENT,
+    metric: str = typer.Option("both", "--metric", help=f"{', '.join(METRICS)}."),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
     out: Path = typer.Option(Path("crossval"), "--out", help="Folder of the fold runs and crossval.json."),
     resume: bool = typer.Option(False, "--resume", help="Continue: finished folds are not retrained."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """k-fold cross-validation: train and evaluate every fold; mean ± std of each accuracy."""
-    _check_choice(metric, ("rect", "sgt", "both"), "--metric")
+    _check_choice(metric, METRICS, "--metric")
     from jacquard.learn.crossval import crossval as run_crossval
-    from jacquard.learn.train import TrainConfig
     from jacquard.progress import print_crossval, training_progress
 
-    config = TrainConfig(data=str(data.resolve()), fmt=fmt, model=model, input_kind=input_kind,
-                         input_size=input_size, depth=depth, split=split, folds=folds, iterations=iterations,
-                         batch=batch, seed=seed, augment=augment)
+    options = {"fmt": fmt, "model": model, "input_kind": input_kind, "input_size": input_size,
+               "depth": depth, "split": split, "folds": folds, "iterations": iterations, "batch": batch,
+               "seed": seed, "augment": augment}
+    config = TrainConfig(data=str(data.resolve()), **{k: v for k, v in options.items() if v is not None})
     with training_progress(err_console) as bar:
-        task = bar.add_task("fold", total=iterations, loss="-")
+        task = bar.add_task("fold", total=config.iterations, loss="-")
         result = run_crossval(
             config, out, resume=resume, device=device, metric=metric,
             on_fold=lambda i, k: bar.update(task, description=f"fold {i + 1}/{k}", completed=0),
@@ -402,23 +458,22 @@ def serve(
                                      "detector may see; judge against the hidden labels."),
     scene_rect_results: bool = typer.Option(False, "--scene-rect-results", help="With --hide-labels, "
                                             "also send each scene's rectangle result."),
-    executor: str = typer.Option("local", "--executor", help="local (worker processes) or ray."),
+    executor: str = typer.Option("local", "--executor", help=f"Where trials run: {' or '.join(EXECUTORS)} "
+                                 "(worker processes here, or Ray actors)."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (ray only)."),
     limits_file: Path | None = typer.Option(None, "--limits", help="TOML file of limits (docs/service.md)."),
-    max_grasps: int | None = typer.Option(None, "--max-grasps", min=1, help="Grasps per /trials request "
-                                          "(default 100)."),
-    max_upload_mb: float | None = typer.Option(None, "--max-upload-mb", min=0.001, help="Size of an upload "
-                                               "(default 8)."),
-    rate: float | None = typer.Option(None, "--rate", min=0.001, help="Cost units per second per client "
-                                      "(default 50)."),
-    burst: int | None = typer.Option(None, "--burst", min=1, help="Cost units a client may spend at once "
-                                     "(default 200)."),
+    max_grasps: int | None = typer.Option(None, "--max-grasps", min=1,
+                                          help=about(Limits, "max_grasps_per_request")),
+    max_upload_mb: float | None = typer.Option(None, "--max-upload-mb", min=0.001,
+                                               help=about(Limits, "max_upload_bytes", shown=_megabytes)),
+    rate: float | None = typer.Option(None, "--rate", min=0.001, help=about(Limits, "rate_per_second")),
+    burst: int | None = typer.Option(None, "--burst", min=1, help=about(Limits, "rate_burst")),
 ) -> None:
     """Serve SGT over HTTP: /trials, submissions, scenes, and a web page at /."""
     from jacquard.service.app import serve as run_server
     from jacquard.service.settings import ServiceSettings, read_limits
 
-    _check_choice(executor, ("local", "ray"), "--executor")
+    _check_choice(executor, EXECUTORS, "--executor")
     upload = None if max_upload_mb is None else max(1, int(max_upload_mb * 1024 * 1024))
     limits = read_limits(limits_file, max_grasps_per_request=max_grasps, max_upload_bytes=upload,
                          max_request_bytes=None if upload is None else upload + 1024 * 1024,

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import FramingConfig
+from jacquard.config.sim import FramingConfig
 from jacquard.grasp import DOWN, ray_on_plane
 from jacquard.masks import image_offset
 from jacquard.objects.mesh import ObjectError

@@ -1,6 +1,6 @@
 """Generate a dataset: the library's entry point (``jacquard generate``).
 
-It only orchestrates: the settings are :class:`jacquard.config.GenerateConfig`, one scene's stages
+It only orchestrates: the settings are :class:`jacquard.config.generate.GenerateConfig`, one scene's stages
 are :mod:`jacquard.pipeline.stages`, planning, resuming and running the scenes on workers is
 :func:`jacquard.pipeline.run.generate_dataset`.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.pipeline.outcome import GenerateSummary, SceneOutcome
 from jacquard.pipeline.run import generate_dataset
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import TrialConfig
+from jacquard.config.sim import TrialConfig
 
 
 def normalize_angle(theta_deg: float) -> float:

@@ -45,7 +45,8 @@ from typing import Any
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import GripperConfig, ObjectConfig, PhysicsConfig, SettleConfig, TrialConfig
+from jacquard.config.objects import ObjectConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.errors import DataError, JacquardError, SceneRebuildError
 from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject

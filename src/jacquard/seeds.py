@@ -2,7 +2,7 @@
 
 A scene's randomness comes only from ``derive_seed(seed, object id, k, purpose)`` (SHA-256), so a
 scene is the same whichever other scenes are generated, in which order and on which worker. This
-module imports only the standard library, like :mod:`jacquard.config`.
+module imports only the standard library, like the settings (:mod:`jacquard.config`).
 """
 
 from __future__ import annotations

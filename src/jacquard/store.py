@@ -12,7 +12,7 @@ decomposition cache, no home folder. An entry holds exactly what :class:`Prepare
   rebuilt object are bit-identical to those annotation ran);
 * ``visual_*.npy`` and ``texture-<i>.png`` (only when the source has its own look): the surface the
   renderer draws, read from the source with its UVs, colours and texture images
-  (:func:`jacquard.render.textures.source_visuals`); without them the geometry renders with the
+  (:func:`jacquard.objects.visuals.source_visuals`); without them the geometry renders with the
   drawn material, as it did at generation.
 
 The entry's hash is the SHA-256 of its ``object.json``, which holds the digests of the other files:
@@ -41,7 +41,7 @@ from jacquard.io import FILE_MODE, fsync_directory
 from jacquard.objects.decompose import hull_hash
 from jacquard.objects.source import ObjectRef
 from jacquard.objects.types import PreparedObject
-from jacquard.render.textures import (
+from jacquard.objects.visuals import (
     SurfaceMaterial,
     VisualMesh,
     geometry_visual,

@@ -17,7 +17,8 @@ import numpy as np
 from jacquard.annotate.dedup import KeptGrasps
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
-from jacquard.config import AnnotationConfig, TrialConfig
+from jacquard.config.annotate import AnnotationConfig
+from jacquard.config.sim import TrialConfig
 from jacquard.grasp import DepthView, Grasp, GraspPose, trial_pose
 from jacquard.scene import Scene
 from jacquard.sim.trial import run_trials

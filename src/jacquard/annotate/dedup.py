@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from jacquard.config import DedupConfig
+from jacquard.config.annotate import DedupConfig
 from jacquard.grasp import Grasp, angle_differences
 
 

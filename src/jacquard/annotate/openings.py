@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jacquard.config.annotate import OpeningLaw
 from jacquard.formats.jacquard import JacquardDataset, dataset_camera
 from jacquard.grasp import Grasp
 
@@ -63,6 +64,24 @@ class ClosingWidths:
 
     def __len__(self) -> int:
         return len(self.width_px)
+
+
+def draw_ratios(law: OpeningLaw, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` ratios opening / width from the law's quantile function (one uniform draw each, in
+    order, linear between the tabulated quantiles)."""
+    q = np.asarray(law.ratio_quantiles, dtype=float)
+    return np.interp(rng.random(n), np.linspace(0.0, 1.0, len(q)), q)
+
+
+def written_openings(law: OpeningLaw, width_px: np.ndarray, ratios: np.ndarray,
+                     image_width: int) -> np.ndarray:
+    """Openings written for these widths and ratios (px), rounded to the law's quantum, not capped."""
+    s = image_width / 1024.0
+    o = np.asarray(width_px, dtype=float) * np.asarray(ratios, dtype=float)
+    if law.quantum_px > 0:
+        quantum = law.quantum_px * s
+        o = np.rint(o / quantum) * quantum
+    return np.maximum(o, law.min_opening_px * s)
 
 
 def _side(on: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jacquard.annotate.openings import closing_widths
+from jacquard.annotate.openings import closing_widths, draw_ratios, written_openings
 from jacquard.camera import Camera
-from jacquard.config import SamplerConfig
+from jacquard.config.annotate import SamplerConfig
 from jacquard.grasp import Grasp
 
 
@@ -137,12 +137,12 @@ def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, confi
             factor = rng.uniform(*config.opening_factor, n_edge)
             out += _grasps(camera, depth, config, centre, theta, dist * factor)
         else:
-            ratios = config.opening.draw_ratios(rng, n_edge)
+            ratios = draw_ratios(config.opening, rng, n_edge)
             width = _closing_width(camera, depth, mask, config, centre, theta)
             # A centre jittered off the object: its pair distance is its width.
             width = np.where(np.isfinite(width), width, dist)
             out += _grasps(camera, depth, config, centre, theta,
-                           config.opening.written(width, ratios, camera.width))
+                           written_openings(config.opening, width, ratios, camera.width))
     if n_uniform:
         out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True, width_mask=mask)
     return out
@@ -211,9 +211,9 @@ def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config:
     opening_m = rng.uniform(0.01, config.max_opening_m, n)
     opening = opening_m * _px_per_m(camera, depth, centre)
     if config.opening_law != "pair" and width_mask is not None:
-        ratios = config.opening.draw_ratios(rng, n)
+        ratios = draw_ratios(config.opening, rng, n)
         width = _closing_width(camera, depth, width_mask, config, centre, theta)
-        law = config.opening.written(np.nan_to_num(width, nan=1.0), ratios, camera.width)
+        law = written_openings(config.opening, np.nan_to_num(width, nan=1.0), ratios, camera.width)
         opening = np.where(np.isfinite(width), law, opening)
     return _grasps(camera, depth, config, centre, theta, opening, add_extra=False)
 

@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 import torch
 
+from jacquard.config.learn import DATASET_FORMATS, DEPTHS, INPUT_KINDS
 from jacquard.errors import DataError
 from jacquard.formats.cornell import CornellDataset, CornellSample, inpaint_depth
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene
@@ -41,10 +42,7 @@ from jacquard.learn.augment import Augment, centres_inside, transform_grasps
 
 log = logging.getLogger(__name__)
 
-INPUT_KINDS = ("rgb", "depth", "rgbd")
 CHANNELS = {"rgb": 3, "depth": 1, "rgbd": 4}
-FORMATS = ("jacquard", "cornell")
-DEPTHS = ("perfect", "stereo")
 DEFAULT_SIZE = 224
 DEPTH_CLIP_M = 0.5
 CORNELL_OBJECTS_FILE = "z.txt"
@@ -72,8 +70,8 @@ def list_images(root: str | Path, fmt: str = "jacquard") -> list[ImageRef]:
     ``<image number> <object id> ...``, found anywhere under the root) when there is one; without it
     every image is its own object, so an object-wise split is image-wise (a warning says so).
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if fmt not in DATASET_FORMATS:
+        raise ValueError(f"format must be one of {', '.join(DATASET_FORMATS)}, got {fmt!r}")
     root_s = str(root)
     if fmt == "jacquard":
         refs = [ImageRef(root_s, fmt, s.name, s.obj_id) for s in JacquardDataset(root).scenes()]

@@ -6,7 +6,7 @@ they are evaluated here the same way, in the images' own pixels:
 * **rectangle accuracy**: the share of images whose top-1 rectangle is within 30° and above 25% exact
   polygon IoU of one of the image's ground-truth rectangles (:mod:`jacquard.metrics`);
 * **SGT accuracy** (datasets with scene files only): the share of top-1 rectangles that lift the object
-  in the scene's own simulation (:func:`jacquard.sgt.evaluate_sgt`); scenes that cannot be judged are
+  in the scene's own simulation (:func:`jacquard.sgt.report.evaluate_sgt`); scenes that cannot be judged are
   reported apart (``sgt_unjudged``), never counted as failures;
 * the **mask baseline** (:mod:`jacquard.learn.baseline`) by both metrics on the same images;
 * the **paired comparison** with it, image by image (:func:`paired`): on how many images only the
@@ -25,20 +25,24 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jacquard.config.learn import DATASET_FORMATS, METRICS
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp
 from jacquard.learn.baseline import mask_baseline
 from jacquard.metrics import TruthSet, is_correct
-from jacquard.predictions import Prediction, PredictionFile
+from jacquard.sgt.predictions import Prediction, PredictionFile, check_resolution, in_image_pixels, top1
 
-METRICS = ("rect", "sgt", "both")
-FORMATS = ("jacquard", "cornell")
+if TYPE_CHECKING:  # the simulator is loaded only when SGT runs
+    from jacquard.sgt.judge import GraspOutcome
+    from jacquard.sgt.report import SGTReport
+
 TRUTH_COLOUR = (60, 140, 255)
 
 
@@ -60,8 +64,8 @@ class EvalData:
     """
 
     def __init__(self, root: str | Path, fmt: str = "jacquard") -> None:
-        if fmt not in FORMATS:
-            raise ValueError(f"unknown dataset format {fmt!r}; choose from {FORMATS}")
+        if fmt not in DATASET_FORMATS:
+            raise ValueError(f"unknown dataset format {fmt!r}; choose from {DATASET_FORMATS}")
         self.root, self.fmt = Path(root), fmt
         self._truths: dict[str, ImageTruth] = {}
         if fmt == "jacquard":
@@ -104,7 +108,7 @@ class EvalData:
         None for Cornell, which has no camera."""
         if self.fmt != "jacquard":
             return None
-        from jacquard.config import AnnotationConfig
+        from jacquard.config.annotate import AnnotationConfig
         from jacquard.formats.jacquard import dataset_camera
 
         depth = self._scenes[name].perfect_depth
@@ -176,16 +180,18 @@ def proportion(count: int, of: int, reasons: dict[str, int] | None = None) -> di
     return out if reasons is None else {**out, "reasons": dict(sorted(reasons.items()))}
 
 
-def disagreement(rect: dict[str, bool], outcomes: Sequence) -> dict[str, dict | None]:
+def disagreement(rect: dict[str, bool], rows: Iterable[tuple[Prediction, GraspOutcome]]
+                 ) -> dict[str, dict | None]:
     """Where the rectangle metric and SGT disagree on the same predictions, scene by scene.
 
-    ``rect``: scene → rectangle-correct; ``outcomes``: their :class:`jacquard.sgt.SGTOutcome`. Gives
+    ``rect``: scene → rectangle-correct; ``rows``: the predictions with their SGT outcomes
+    (:meth:`jacquard.sgt.report.SGTReport.rows`). Gives
     ``rect_correct_sgt_failures`` (of the rectangle-correct predictions, those SGT fails, by outcome
     reason: why the metric's "correct" is no grasp) and ``sgt_successes_rect_wrong`` (of the SGT
     successes, those the rectangle metric calls wrong: grasps the labels miss). Unjudged scenes are
     no trials and count in neither; None for both when no trial was judged.
     """
-    both = [(rect[o.prediction.scene], o) for o in outcomes if o.judged and o.prediction.scene in rect]
+    both = [(rect[p.scene], o) for p, o in rows if o.judged and p.scene in rect]
     if not both:
         return dict.fromkeys(DISAGREEMENTS)
     failures = Counter(o.reason for ok, o in both if ok and not o.success)
@@ -221,8 +227,8 @@ class Evaluation:
     results: list[ImageResult]
     metric: str
     unknown_scenes: list[str] = field(default_factory=list)
-    sgt: object | None = None            # jacquard.sgt.SGTReport of the predictions
-    baseline_sgt: object | None = None   # and of the baseline on the same scenes
+    sgt: SGTReport | None = None            # SGT of the predictions
+    baseline_sgt: SGTReport | None = None   # and of the baseline on the same scenes
 
     @property
     def images(self) -> int:
@@ -262,8 +268,8 @@ class Evaluation:
         """:func:`paired` on the scenes where SGT judged both the prediction and the baseline."""
         if self.sgt is None or self.baseline_sgt is None:
             return None
-        ours = {o.prediction.scene: o.success for o in self.sgt.outcomes if o.judged}
-        base = {o.prediction.scene: o.success for o in self.baseline_sgt.outcomes if o.judged}
+        ours = {p.scene: o.success for p, o in self.sgt.rows() if o.judged}
+        base = {p.scene: o.success for p, o in self.baseline_sgt.rows() if o.judged}
         scenes = [s for s in ours if s in base]
         return paired([ours[s] for s in scenes], [base[s] for s in scenes]) if scenes else None
 
@@ -277,7 +283,7 @@ class Evaluation:
         def of(report, rect: dict[str, bool]) -> dict[str, dict | None]:
             if self.metric != "both" or report is None:
                 return dict.fromkeys(DISAGREEMENTS)
-            return disagreement(rect, report.outcomes)
+            return disagreement(rect, report.rows())
 
         ours = of(self.sgt, {r.name: r.correct for r in self.results})
         base = of(self.baseline_sgt, {r.name: bool(r.baseline_correct) for r in self.results
@@ -306,41 +312,18 @@ class Evaluation:
         return out
 
 
-def top1(predictions: Sequence[Prediction]) -> list[Prediction]:
-    """The first prediction of each scene, in file order (the peers write the best one first)."""
-    seen: set[str] = set()
-    out = []
-    for p in predictions:
-        if p.scene not in seen:
-            seen.add(p.scene)
-            out.append(p)
-    return out
-
-
 def predictions_in_image_pixels(found: PredictionFile, data: EvalData,
                                 resolution: int | None = None) -> list[Prediction]:
     """Top-1 predictions of a file, rescaled from the size they were made at to each image's.
 
     ``resolution``: that size in px; None: the one the file's format implies (1024 for the peers'
-    ``--jacquard-output``), refused on a dataset of another size as :func:`jacquard.sgt` refuses it.
+    ``--jacquard-output``), refused on a dataset of another size as ``jacquard sgt`` refuses it
+    (:func:`jacquard.sgt.predictions.check_resolution`).
     """
-    from jacquard.sgt import check_resolution
-
     preds = top1(found.predictions)
     widths = {p.scene: data.truth(p.scene).size[1] for p in preds if p.scene in data}
     check_resolution(widths, resolution, found.resolution, str(found.path))
     return in_image_pixels(preds, widths, resolution or found.resolution)
-
-
-def in_image_pixels(predictions: Sequence[Prediction], widths: dict[str, int],
-                    made_at: int | None) -> list[Prediction]:
-    """Predictions made on ``made_at``-px images, in each image's own pixels (``widths``: scene →
-    width; scenes without one, or ``made_at`` None, are left as they are)."""
-    out = []
-    for p in predictions:
-        factor = widths[p.scene] / made_at if made_at and p.scene in widths else 1.0
-        out.append(Prediction(p.scene, p.grasp.resized(factor) if factor != 1.0 else p.grasp, p.index))
-    return out
 
 
 def evaluate_predictions(
@@ -373,7 +356,7 @@ def evaluate_predictions(
     evaluation = Evaluation(results, metric, unknown)
     if metric in ("sgt", "both"):
         if data.has_scene_files:
-            from jacquard.sgt import evaluate_sgt
+            from jacquard.sgt.report import evaluate_sgt
 
             step = (lambda n: progress("sgt", n)) if progress else None
             evaluation.sgt = evaluate_sgt(data.root, known, step)

@@ -15,17 +15,17 @@ from typing import Any
 
 import torch
 
+from jacquard.config.learn import DEFAULT_INPUT_SIZE
 from jacquard.errors import DataError
 from jacquard.learn.alexnet import AlexNetGrasp, load_pretrained_alexnet
 from jacquard.learn.data import CHANNELS
 from jacquard.learn.grasp_model import GraspModel
 from jacquard.learn.grconv import GRConvNet
 
-__all__ = ["DEFAULT_INPUT_SIZE", "MODELS", "GraspModel", "build_model", "load_checkpoint_state",
+__all__ = ["MODELS", "GraspModel", "build_model", "load_checkpoint_state",
            "load_pretrained_alexnet", "model_from_config"]
 
 MODELS: dict[str, type[GraspModel]] = {"grconv": GRConvNet, "alexnet": AlexNetGrasp}
-DEFAULT_INPUT_SIZE = {"grconv": 224, "alexnet": 224}
 
 
 def build_model(name: str = "grconv", input_kind: str = "rgbd", input_size: int | None = None,

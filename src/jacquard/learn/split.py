@@ -21,13 +21,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from jacquard.config.learn import SPLIT_KINDS
 from jacquard.errors import DataError
 from jacquard.io import read_text, write_text_atomic
 
 if TYPE_CHECKING:
     from jacquard.learn.data import ImageRef
 
-SPLIT_KINDS = ("object", "image")
 
 
 @dataclass

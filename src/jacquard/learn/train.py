@@ -29,12 +29,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from jacquard.config.learn import TrainConfig
 from jacquard.errors import DataError, JacquardError
 from jacquard.grasp import Grasp
 from jacquard.io import atomic_path, read_text, write_text_atomic
@@ -49,11 +50,11 @@ from jacquard.learn.data import (
     list_images,
 )
 from jacquard.learn.device import pick_device
-from jacquard.learn.models import DEFAULT_INPUT_SIZE, MODELS, GraspModel, build_model, model_from_config
+from jacquard.learn.models import MODELS, GraspModel, build_model, model_from_config
 from jacquard.learn.split import Split, make_split
 from jacquard.metrics import is_correct
-from jacquard.predictions import Prediction
 from jacquard.seeds import derive_seed
+from jacquard.sgt.predictions import Prediction
 
 CONFIG_FILE, SPLIT_FILE, CHECKPOINT_FILE = "config.json", "split.json", "checkpoint.pt"
 METRICS_FILE, CURVES_FILE = "metrics.jsonl", "curves.png"
@@ -85,54 +86,6 @@ OPTIMIZERS = {
     "alexnet": OptimizerPlan("sgd", 5e-4, momentum=0.9, weight_decay=1e-3, late_lr=5e-5, late_from=0.75),
     "grconv": OptimizerPlan("adam", 1e-3),
 }
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides a run's result (saved in ``config.json``)."""
-
-    data: str
-    fmt: str = "jacquard"
-    model: str = "grconv"
-    input_kind: str = "rgbd"
-    input_size: int | None = None  # None: the model's default
-    depth: str = "perfect"
-    split: str = "object"
-    folds: int = 5
-    fold: int = 0
-    iterations: int = 1000
-    batch: int = 8
-    seed: int = 0
-    augment: bool = True
-    textures: str | None = None  # a folder of background images for augmentation
-    pretrained: str | None = None  # a torchvision AlexNet state dict (alexnet only)
-    eval_every: int | None = None  # default: every checkpoint
-    checkpoint_every: int | None = None  # default: iterations / 10
-    eval_images: int = 200  # held-out images evaluated during training (all at the end, by evaluate)
-    log_every: int = 10
-
-    @property
-    def size(self) -> int:
-        return self.input_size or DEFAULT_INPUT_SIZE[self.model]
-
-    @property
-    def checkpoint_interval(self) -> int:
-        return self.checkpoint_every or max(10, self.iterations // 10)
-
-    @property
-    def eval_interval(self) -> int:
-        return self.eval_every or self.checkpoint_interval
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, raw: dict, path: str | Path) -> TrainConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = set(raw) - names
-        if unknown or "data" not in raw:
-            raise DataError(path, f"not a training config (unknown keys {sorted(unknown)} or no 'data')")
-        return cls(**raw)
 
 
 # Settings a resumed run may change: they do not change what the finished iterations did.
@@ -527,7 +480,7 @@ def predict_file(run: Run, root: str | Path, out: str | Path, all_images: bool =
     """Write a run's top-1 predictions on a Jacquard root in the peers' ``--jacquard-output`` format
     (at its 1024-px scale, which ``jacquard sgt`` reads); returns (images, whether held-out only)."""
     from jacquard.learn.evaluate import EvalData
-    from jacquard.predictions import PEER_RESOLUTION, write_jacquard_output
+    from jacquard.sgt.predictions import PEER_RESOLUTION, write_jacquard_output
 
     if all_images:
         refs, heldout = list_images(root, "jacquard"), False

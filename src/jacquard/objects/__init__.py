@@ -1,6 +1,6 @@
 """Objects: mesh loading, the built-in procedural set, normalisation, convex hulls, object sources."""
 
-from jacquard.config import CoacdParams, DecompositionConfig, ObjectConfig
+from jacquard.config.objects import CoacdParams, DecompositionConfig, ObjectConfig
 from jacquard.objects.builtin import (
     FAMILIES,
     MIN_THICKNESS,

@@ -57,7 +57,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, Delaunay, QhullError, cKDTree
 
-from jacquard.config import DEFAULT_COACD, CoacdParams, DecompositionConfig
+from jacquard.config.objects import DEFAULT_COACD, CoacdParams, DecompositionConfig
 from jacquard.errors import JacquardError
 from jacquard.io import atomic_path
 from jacquard.objects.mesh import ObjectError

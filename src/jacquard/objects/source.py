@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 import trimesh
 
-from jacquard.config import ObjectConfig
+from jacquard.config.objects import ObjectConfig
 from jacquard.objects.builtin import NOMINAL_LONGEST_SIDE, builtin_family, builtin_name, builtin_shape
 from jacquard.objects.decompose import Decomposition, clean_hulls, decompose_mesh, hull_hash
 from jacquard.objects.mesh import MESH_SUFFIXES, ObjectError, load_mesh
@@ -202,7 +202,7 @@ def prepare_object(
             nominal = load_raw(ref, NOMINAL_LONGEST_SIDE)[0].vertices
             view = view_check(fits_view, nominal / NOMINAL_LONGEST_SIDE)
         size = given_size(longest_side) if longest_side is not None else draw_size(
-            rng, config.size_rule(), own_size_m=NOMINAL_LONGEST_SIDE, min_part_width=None, fits_view=view)
+            rng, config, own_size_m=NOMINAL_LONGEST_SIDE, min_part_width=None, fits_view=view)
         width = None
         mesh, pieces = load_raw(ref, size.longest_side)
         if pieces is None:
@@ -224,7 +224,7 @@ def prepare_object(
         else:
             try:
                 view = None if fits_view is None else view_check(fits_view, canonical.vertices)
-                size = draw_size(rng, config.size_rule(), own_size_m=source_size_m(ref, mesh, config),
+                size = draw_size(rng, config, own_size_m=source_size_m(ref, mesh, config),
                                  min_part_width=width, fits_view=view)
             except ValueError as exc:
                 raise ObjectError(ref.source, str(exc)) from exc

@@ -16,7 +16,7 @@ class PreparedObject:
     pieces (vertex arrays) used for collision; ``mesh_vertices``/``mesh_faces`` are the visual
     surface used for ray casting and rendering. ``com`` and ``inertia`` (3×3, about the centre of
     mass, object axes) come from the visual mesh (or the hulls when the mesh is not watertight).
-    ``visual`` is the renderer's surface (``render.textures.VisualMesh``) when the object was read
+    ``visual`` is the renderer's surface (``objects.visuals.VisualMesh``) when the object was read
     from a dataset's object store; None: the renderer reads it from the source.
     """
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from jacquard.camera import jacquard_camera
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.errors import DataError
 from jacquard.io import write_text_atomic
 from jacquard.pipeline.manifest import read_manifest

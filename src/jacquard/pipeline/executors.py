@@ -20,14 +20,13 @@ from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import EXECUTORS, GenerateConfig
 from jacquard.cpus import process_cpu_count
 from jacquard.pipeline.failures import CRASHED, crash_reason, stopped_from_outside
 from jacquard.pipeline.jobs import SceneJob
 from jacquard.pipeline.outcome import SceneOutcome
 from jacquard.pipeline.worker import Worker, cores_per_worker, serve
 
-EXECUTORS = ("local", "ray")
 STOP_GRACE_S = 10.0  # how long an idle worker may take to exit when told to
 
 

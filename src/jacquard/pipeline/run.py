@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from contextlib import closing
 from pathlib import Path
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import SCENE_FILES
 from jacquard.objects.source import resolve_objects
 from jacquard.pipeline.card import claim_dataset, write_card

@@ -38,7 +38,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.errors import JacquardError
 
 # Settings removed from the set (dotted paths into the config's JSON form): see the module docstring.

@@ -21,9 +21,7 @@ import numpy as np
 
 from jacquard.annotate.annotate import annotate_scene
 from jacquard.camera import Camera, jacquard_camera
-from jacquard.config import (
-    GenerateConfig,
-)
+from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
 from jacquard.framing import Framing, frame_pose, view_fit
 from jacquard.objects.source import ObjectRef, prepare_object
@@ -71,8 +69,8 @@ def scene_at_rest(obj: PreparedObject, pose: ObjectPose, config: GenerateConfig)
     return Scene(obj, pose, jacquard_camera(config.resolution), config.physics, config.gripper, config.trial)
 
 
-def scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
-                 seeds: dict[str, int], stored: StoredObject, **fields: Any) -> SceneRecord:
+def make_scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Camera, config: GenerateConfig,
+                      seeds: dict[str, int], stored: StoredObject, **fields: Any) -> SceneRecord:
     """The record of scene ``k`` of ``obj`` (stored at ``stored``) settled at ``pose``, with its
     seeded table texture.
 
@@ -120,7 +118,7 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
 
     # The object goes into the dataset's store before any scene names it.
     stored = put_object(out, obj)
-    scene.record = scene_record(obj, k, scene.pose, scene.camera, config,
+    scene.record = make_scene_record(obj, k, scene.pose, scene.camera, config,
                                 {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
                                 stored, annotation=config.annotation.model_dump(mode="json"),
                                 framing=None if framing is None else framing.record(),

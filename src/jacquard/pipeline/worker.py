@@ -16,7 +16,7 @@ from collections import OrderedDict
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from jacquard.config import GenerateConfig
+from jacquard.config.generate import GenerateConfig
 from jacquard.cpus import process_cpu_count
 from jacquard.objects.types import PreparedObject
 from jacquard.pipeline.failures import BUG, failure_status, format_traceback

@@ -37,21 +37,16 @@ from typing import Any, Literal
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import RenderConfig, StereoConfig
+from jacquard.config.render import RenderConfig, StereoConfig
 from jacquard.cpus import cpus_limited, process_cpu_count
 from jacquard.errors import JacquardError
 from jacquard.objects.source import ObjectRef
 from jacquard.objects.types import PreparedObject
+from jacquard.objects.visuals import VisualMesh, visual_mesh
 from jacquard.raycast import pose_matrix
 from jacquard.render import materials as looks
 from jacquard.render.rig import dot_pattern, ir_cameras, projector_pose
-from jacquard.render.textures import (
-    TABLE_TILE_M,
-    VisualMesh,
-    linear_to_srgb8,
-    table_texture,
-    visual_mesh,
-)
+from jacquard.render.table import TABLE_TILE_M, linear_to_srgb8, table_texture
 from jacquard.scene import SceneRecord
 from jacquard.seeds import recorded_seed
 

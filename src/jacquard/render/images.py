@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from jacquard.config import RenderConfig, RenderSettings
+from jacquard.config.render import RenderConfig, RenderSettings
 from jacquard.render.blender import BlenderRenderer, RenderError
 from jacquard.render.stereo import render_stereo_depth
 from jacquard.scene import Scene

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import StereoConfig
+from jacquard.config.render import StereoConfig
 from jacquard.raycast import MeshRaycaster, pose_matrix
 from jacquard.render.rig import dot_pattern, ir_cameras, projector_intrinsics, projector_pose
 

@@ -5,7 +5,7 @@ be tested without Blender. The builders only fill the node trees of datablocks t
 ``render.blender`` creates and passes in, so this module never imports ``bpy`` itself.
 
 Looks are chosen to resemble real Jacquard: a light-grey, mottled, plaster-like table
-(:func:`jacquard.render.textures.table_texture`, moved per scene by ``scene.json``'s
+(:func:`jacquard.render.table.table_texture`, moved per scene by ``scene.json``'s
 ``plane_texture``), soft daylight from above with a uniform sky, and objects in plain or lightly
 patterned paints.
 """
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from jacquard.render.textures import SurfaceMaterial, srgb_to_linear
+from jacquard.objects.visuals import SurfaceMaterial, srgb_to_linear
 
 IR_ALBEDO = 0.8  # every surface in the IR images is Lambertian with this albedo
 PATTERNS = ("plain", "noise", "stripes")

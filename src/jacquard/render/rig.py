@@ -25,7 +25,7 @@ Defaults were tuned so that the stereo depth reproduces real Jacquard's figures 
 The texture threshold sits just above the sensor noise, so that it invalidates shadows, not dim
 dots on surfaces lit at grazing incidence (real Jacquard's invalid object pixels are at the
 silhouette: 85% within 3 px of the mask's edge); it was set on real-mesh scenes (figures in
-:class:`~jacquard.config.SGMConfig`). At 512 px the same settings give about twice the depth
+:class:`~jacquard.config.render.SGMConfig`). At 512 px the same settings give about twice the depth
 error (half the disparity resolution) and far fewer invalid pixels: the defaults are for 1024².
 Geometric limit: at the RGB view's left edge the right IR camera sees only surfaces farther than
 ~1.30 m, so an object more than ~20 cm tall touching that edge is invalid there (the table never is).
@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from jacquard.camera import Camera, Intrinsics
-from jacquard.config import StereoConfig
+from jacquard.config.render import StereoConfig
 
 
 def _offset_camera(rgb: Camera, offset_cam: np.ndarray, intrinsics: Intrinsics) -> Camera:

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from jacquard.camera import Camera
-from jacquard.config import SGMConfig, StereoConfig
+from jacquard.config.render import SGMConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID
 from jacquard.raycast import MeshRaycaster, pose_matrix
 from jacquard.render.ir_raycast import render_ir_pair

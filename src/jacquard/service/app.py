@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from jacquard.errors import DataError, UnknownSceneError
 from jacquard.service.dataset import InvalidSceneName, ServiceDataset
-from jacquard.service.db import UNFINISHED, BudgetSpent, Store
+from jacquard.service.db import UNFINISHED, BudgetSpent, SubmissionDB
 from jacquard.service.fairqueue import QuotaExceeded
 from jacquard.service.guard import (
     API,
@@ -109,7 +109,7 @@ def create_app(settings: ServiceSettings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        store = Store(settings.db)
+        store = SubmissionDB(settings.db)
         executor = make_executor(settings.executor, data.root, settings.workers, settings.ray_address)
         runner = JobRunner(store, data, executor, settings.workers, limits.max_queued_trials,
                            client_quota=limits.client_queue_quota,
@@ -130,7 +130,7 @@ def create_app(settings: ServiceSettings) -> FastAPI:
     app.add_middleware(SecurityHeaders)
     _add_error_handlers(app, settings)
 
-    def store() -> Store:
+    def store() -> SubmissionDB:
         return app.state.store
 
     def owner_filter(caller: Caller) -> str | None:

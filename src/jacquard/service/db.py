@@ -99,7 +99,7 @@ class StoredOutcome:
     lift: float | None
 
 
-class Store:
+class SubmissionDB:
     """One SQLite file; a connection per thread (sqlite3 connections are not shared across threads)."""
 
     def __init__(self, path: str | Path) -> None:

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 DEFAULT_RETRY_S = 60.0  # the Retry-After of a quota refusal before any throughput was measured
-# A heavy client gets at least one unit in 8 while lighter ones run (at 3: one in 4, which cost a small
-# submission a further quarter of the workers); the rest of its slowdown is the unit each worker is
-# running when it arrives (bench_service --phase shared: 1.0-1.9× its idle time on 2 workers).
+# A heavy client gets at least one unit in 8 while lighter ones run (at 3: one in 4, which costs a
+# small submission a further quarter of the workers); the rest of its slowdown is the unit each
+# worker is running when it arrives (figures: docs/service.md, ``bench_service.py --phase shared``).
 DEFAULT_SKIPS = 7
 
 

@@ -2,7 +2,7 @@
 
 Every refusal is a :class:`~jacquard.errors.DataError` naming the upload (and line where there is one)
 in one sentence, which the app answers with a 422. An upload is parsed by the same readers as
-``jacquard sgt`` (:mod:`jacquard.predictions`) and its rectangle accuracy is computed by the same
+``jacquard sgt`` (:mod:`jacquard.sgt.predictions`) and its rectangle accuracy is computed by the same
 metric as ``jacquard evaluate`` (top-1 per scene, :mod:`jacquard.metrics`) against the dataset's labels.
 The labels are read here, on the server; only the figures leave it.
 """
@@ -17,12 +17,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from jacquard.errors import DataError, JacquardError
-from jacquard.learn.evaluate import in_image_pixels, top1
 from jacquard.metrics import TruthSet, is_correct
-from jacquard.predictions import PARSERS, Prediction, PredictionFile, detect_format, parse_prediction_text
 from jacquard.service.dataset import ServiceDataset
-from jacquard.service.trials import scene_record
-from jacquard.sgt import check_resolution
+from jacquard.sgt.judge import read_scene_record
+from jacquard.sgt.predictions import (
+    PARSERS,
+    Prediction,
+    PredictionFile,
+    check_resolution,
+    detect_format,
+    in_image_pixels,
+    parse_prediction_text,
+    top1,
+)
 
 FORMATS = tuple(PARSERS)
 COORDINATE_LIMIT = 100_000.0  # px: anything beyond is no image's pixel
@@ -112,7 +119,7 @@ def image_width(data: ServiceDataset, name: str) -> int:
     """A listed scene's image width in px: its record's camera, else its perfect depth."""
     scene = data.get(name).scene
     try:
-        return scene_record(scene).camera.width
+        return read_scene_record(scene).camera.width
     except JacquardError:
         return int(scene.perfect_depth.shape[1])
 

@@ -1,7 +1,7 @@
 """Trial workers: the processes (or Ray actors) that run grasp trials for the service.
 
 Work comes in *units*: some grasps of one scene, either a chunk of a submission's predictions or one
-``/trials`` request. Each worker keeps its rebuilt scenes warm (:class:`~jacquard.service.trials.
+``/trials`` request. Each worker keeps its rebuilt scenes warm (:class:`~jacquard.sgt.judge.
 SceneCache`) and its compiled MuJoCo models (``run_trials``' own cache), so a one-grasp request on a
 warm scene costs its trial only.
 
@@ -27,16 +27,16 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
+from jacquard.config.generate import EXECUTORS
 from jacquard.errors import UnknownSceneError
 from jacquard.grasp import Grasp
 from jacquard.service.dataset import ServiceDataset
-from jacquard.service.db import Store, StoredOutcome
+from jacquard.service.db import StoredOutcome, SubmissionDB
 from jacquard.service.fairqueue import DEFAULT_SKIPS, FairQueue, Job
-from jacquard.service.trials import GraspOutcome, SceneCache, unjudged_outcomes
+from jacquard.sgt.judge import GraspOutcome, SceneCache, unjudged_outcomes
 
 log = logging.getLogger("jacquard.service")
 
-EXECUTORS = ("local", "ray")
 UNIT_GRASPS = 16  # a submission's unit: at most this many grasps (~0.5 s of trials), so requests interleave
 LOAD_PAGE = 4096  # predictions read from the store at a time into a job's units
 
@@ -206,7 +206,7 @@ class JobRunner:
     back through their futures' callbacks.
     """
 
-    def __init__(self, store: Store, data: ServiceDataset, executor, workers: int,
+    def __init__(self, store: SubmissionDB, data: ServiceDataset, executor, workers: int,
                  max_queued_trials: int = 64, unit_grasps: int = UNIT_GRASPS, retries: int = 2,
                  client_quota: int = 400_000, fair_share_skips: int = DEFAULT_SKIPS,
                  load_page: int = LOAD_PAGE) -> None:

@@ -12,6 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from jacquard.config.generate import EXECUTORS
 from jacquard.errors import DataError
 from jacquard.service.fairqueue import DEFAULT_SKIPS
 
@@ -23,13 +24,14 @@ class Limits(BaseModel):
 
     model_config = ConfigDict(extra="forbid")  # a misspelt limit in a file is an error, not a default
 
-    max_grasps_per_request: int = Field(100, ge=1)  # POST /api/v1/trials, and grasps drawn on a picture
-    max_upload_bytes: int = Field(8 * 1024 * 1024, ge=1)  # POST /api/v1/submissions, the file
+    max_grasps_per_request: int = Field(100, ge=1, description="grasps per POST /api/v1/trials request, "
+                                        "and grasps drawn on one picture")
+    max_upload_bytes: int = Field(8 * 1024 * 1024, ge=1, description="size of an uploaded prediction file")
     max_request_bytes: int = Field(9 * 1024 * 1024, ge=1)  # any request body
     max_predictions_per_submission: int = Field(200_000, ge=1)
     # The rate limit, per client (token, or address when open): a token bucket charged by cost.
-    rate_per_second: float = Field(50.0, gt=0)  # cost units refilled per second
-    rate_burst: int = Field(200, ge=1)  # cost units a client may spend at once
+    rate_per_second: float = Field(50.0, gt=0, description="cost units refilled per second, per client")
+    rate_burst: int = Field(200, ge=1, description="cost units a client may spend at once")
     trial_cost: float = Field(5.0, ge=1)  # POST /trials and POST /submissions (a status read costs 1)
     # Added to a picture's request when it must be drawn, per megapixel (at least 1): a 1024² picture
     # costs about 0.3 CPU-s to draw and encode, some 300 status reads.
@@ -93,6 +95,6 @@ class ServiceSettings(BaseModel):
     scene_rect_results: bool = False
     # Host names an open (loopback) server answers besides 127.0.0.1, localhost and ::1.
     allowed_hosts: tuple[str, ...] = ()
-    executor: Literal["local", "ray"] = "local"
+    executor: Literal[EXECUTORS] = "local"
     ray_address: str | None = None
     limits: Limits = Limits()

@@ -7,7 +7,7 @@ and outcome rules), ``reject`` (kinematic pre-check), ``trial`` (running trials,
 ``jacquard.sim.settle`` stays the module: ``from jacquard.sim.settle import settle``.
 """
 
-from jacquard.config import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import ModelError, build_mjcf, build_model
 from jacquard.sim.script import Outcome

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jacquard.config import GripperConfig
+from jacquard.config.sim import GripperConfig
 from jacquard.errors import JacquardError
 
 PALM_RANGE = 1.0  # slide-joint range of the palm around the base, m (a trial moves < 0.5 m)

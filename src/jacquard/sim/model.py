@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from jacquard.config import GripperConfig, PhysicsConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig
 from jacquard.errors import JacquardError
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, mjcf_floats

@@ -42,7 +42,7 @@ from collections.abc import Iterator
 import mujoco
 import numpy as np
 
-from jacquard.config import TrialConfig
+from jacquard.config.sim import TrialConfig
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.script import Outcome, Plan

@@ -43,7 +43,7 @@ from enum import StrEnum
 import mujoco
 import numpy as np
 
-from jacquard.config import TrialConfig
+from jacquard.config.sim import TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from jacquard.config import PhysicsConfig, SettleConfig
+from jacquard.config.sim import PhysicsConfig, SettleConfig
 from jacquard.errors import JacquardError
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.model import build_model, usable_hulls

@@ -28,7 +28,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from jacquard.config import GripperConfig, PhysicsConfig, TrialConfig
+from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, snap_jaw

@@ -2,8 +2,15 @@
 
 :func:`load_scene` rebuilds a scene from its files and the dataset's object store (record, object
 checked against its hull hash, perfect depth, :class:`~jacquard.scene.Scene`); :func:`judge_grasps`
-turns rectangles into 3D grasps on that depth and runs them. ``jacquard.sgt.evaluate_sgt`` and the
-service's workers both call these two and nothing else, so a grasp gets the same outcome either way.
+turns rectangles into 3D grasps on that depth (``grasp.trial_pose``, the conversion annotation
+used) and runs them. :func:`jacquard.sgt.report.evaluate_sgt` and the service's workers both call
+these two and nothing else, so a grasp gets the same :class:`GraspOutcome` either way.
+
+A prediction whose centre is outside the image or on no depth is a failed grasp (``no_surface``).
+A scene that cannot be judged — one the dataset does not have (:class:`~jacquard.errors.
+UnknownSceneError`, ``unknown_scene``) or whose simulation cannot be rebuilt
+(:class:`~jacquard.errors.SceneRebuildError`, ``scene_not_rebuilt``) — gives unjudged outcomes,
+which are no grasp outcome at all.
 
 A service worker answers many small requests on few scenes, so it keeps the rebuilt scenes in a
 :class:`SceneCache` (per process, keyed by scene name); the compiled MuJoCo models are kept warm by
@@ -24,6 +31,7 @@ from jacquard.formats.jacquard import JacquardDataset, JacquardScene
 from jacquard.grasp import DepthView, Grasp, trial_pose
 from jacquard.objects.types import PreparedObject
 from jacquard.scene import Scene, SceneRecord
+from jacquard.sgt.predictions import to_image_pixels
 from jacquard.sim.trial import run_trials
 
 UNKNOWN_SCENE = "unknown_scene"
@@ -33,7 +41,9 @@ NO_SURFACE = "no_surface"
 
 @dataclass(frozen=True)
 class GraspOutcome:
-    """One grasp's outcome; ``judged`` False: its scene could not be judged (``reason`` says why)."""
+    """One grasp's outcome; ``judged`` False: its scene could not be judged (``reason`` says why).
+
+    The one outcome type of SGT: a report pairs each with its prediction by position."""
 
     success: bool
     reason: str
@@ -69,7 +79,7 @@ def unjudged_outcomes(error: JacquardError, n: int) -> list[GraspOutcome]:
     return [GraspOutcome(False, unjudged_reason(error), judged=False)] * n
 
 
-def scene_record(scene: JacquardScene) -> SceneRecord:
+def read_scene_record(scene: JacquardScene) -> SceneRecord:
     """A scene's record; UnknownSceneError when the dataset has no such scene, SceneRebuildError when
     it has one without a usable record."""
     if not scene.has("grasps"):
@@ -86,9 +96,9 @@ def scene_record(scene: JacquardScene) -> SceneRecord:
 def load_scene(root: str | Path, scene: JacquardScene) -> LoadedScene:
     """Record, rebuilt object, perfect depth and simulation of one scene, from the dataset folder alone.
 
-    Raises UnknownSceneError or SceneRebuildError (see :func:`scene_record`).
+    Raises UnknownSceneError or SceneRebuildError (see :func:`read_scene_record`).
     """
-    record = scene_record(scene)
+    record = read_scene_record(scene)
     path = str(scene.path("scene"))
     try:
         obj = record.rebuild_object(root, path)
@@ -108,13 +118,11 @@ def judge_grasps(loaded: LoadedScene, grasps: Sequence[Grasp], resolution: int |
     None: the scene's own. A rectangle whose centre is outside the image or on no depth is a failed
     grasp (``no_surface``).
     """
-    record = loaded.record
-    factor = record.camera.width / resolution if resolution else 1.0
     outcomes: list[GraspOutcome | None] = [None] * len(grasps)
     poses, tried = [], []
     for i, grasp in enumerate(grasps):
         try:
-            poses.append(trial_pose(loaded.view, grasp.resized(factor) if factor != 1.0 else grasp,
+            poses.append(trial_pose(loaded.view, to_image_pixels(grasp, loaded.width, resolution),
                                     loaded.scene.trial))
             tried.append(i)
         except ValueError:

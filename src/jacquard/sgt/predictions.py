@@ -14,6 +14,10 @@ Scene names may carry a path or a file suffix (``.../0_abc_RGB.png``); they are 
 Coordinates of the ``jacquard`` format are at :data:`PEER_RESOLUTION` px whatever the images'
 size (the peers scale their output to real Jacquard's 1024 px); CSV and JSON rows are in the
 dataset's own pixels unless the reader is told otherwise (:attr:`PredictionFile.resolution`).
+
+The resolution rule lives here too, for every caller: :func:`check_resolution` refuses a file whose
+format implies another size than the dataset's unless the size it was made at is given, and
+:func:`to_image_pixels` is the one rescaling of a rectangle into a scene's pixels.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import csv
 import io
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,3 +180,43 @@ def write_jacquard_output(predictions: list[Prediction], path: str | Path) -> No
         lines.append(p.scene)
         lines.append(";".join(f"{v:0.2f}" for v in p.grasp.as_tuple()))
     write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def top1(predictions: Sequence[Prediction]) -> list[Prediction]:
+    """The first prediction of each scene, in file order (the peers write the best one first)."""
+    seen: set[str] = set()
+    out = []
+    for p in predictions:
+        if p.scene not in seen:
+            seen.add(p.scene)
+            out.append(p)
+    return out
+
+
+def check_resolution(widths: dict[str, int], resolution: int | None, assumed: int | None,
+                     source: str) -> None:
+    """Refuse predictions whose format puts them at another size than the dataset's (``widths``:
+    scene → image width), unless the size they were made at is given (``resolution``)."""
+    if resolution is not None or assumed is None:
+        return
+    other = sorted({w for w in widths.values() if w != assumed})
+    if other:
+        raise DataError(source, f"predictions in the peers' --jacquard-output format are at {assumed} px, "
+                                f"the dataset's images at {', '.join(map(str, other))} px: give "
+                                "--resolution-of-predictions PX (the image size they were made at, "
+                                f"{assumed} for GG-CNN or GR-ConvNet output) to have them rescaled")
+
+
+def to_image_pixels(grasp: Grasp, width: int, made_at: int | None) -> Grasp:
+    """A rectangle drawn on a ``made_at``-px image, in the pixels of an image ``width`` px wide
+    (``made_at`` None: already in them)."""
+    factor = width / made_at if made_at else 1.0
+    return grasp.resized(factor) if factor != 1.0 else grasp
+
+
+def in_image_pixels(predictions: Sequence[Prediction], widths: dict[str, int],
+                    made_at: int | None) -> list[Prediction]:
+    """Predictions made on ``made_at``-px images, in each image's own pixels (``widths``: scene →
+    width; scenes without one are left as they are)."""
+    return [Prediction(p.scene, to_image_pixels(p.grasp, widths[p.scene], made_at), p.index)
+            if p.scene in widths else p for p in predictions]
