@@ -63,3 +63,19 @@ def test_a_dataclass_setting_is_described_too_and_the_model_list_is_the_models()
     assert about(TrainConfig, "iterations") == f"Training iterations (default: {iterations})."
     assert about(TrainConfig, "textures").endswith("(default: none).")
     assert tuple(MODELS) == MODEL_NAMES
+
+
+def test_the_readme_lists_each_choice_as_the_settings_do():
+    """The README's command table spells the choices (``--size-law a\\|b\\|c``): the settings' own lists."""
+    from pathlib import Path
+
+    from jacquard.config.learn import DEPTHS, INPUT_KINDS
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    lists = {"--size-law": SIZE_LAWS, "--executor": EXECUTORS, "--ir": IR_MODES, "--model": MODEL_NAMES,
+             "--input": INPUT_KINDS, "--depth": DEPTHS, "--split": SPLIT_KINDS}
+    for option, choices in lists.items():
+        written = re.findall(rf"{option} ([a-z-]+(?:\\\|[a-z-]+)+)", readme)
+        assert written, option
+        for spelt in written:
+            assert set(spelt.split("\\|")) == set(choices), (option, spelt)
