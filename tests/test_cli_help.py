@@ -13,7 +13,7 @@ from jacquard.config.generate import EXECUTORS, GenerateConfig
 from jacquard.config.learn import MODEL_NAMES, SPLIT_KINDS, TrainConfig
 from jacquard.config.objects import SIZE_LAWS, ObjectConfig
 from jacquard.config.render import IR_MODES, RenderConfig, RenderSettings
-from jacquard.service.settings import Limits
+from jacquard.service.settings import Limits, ServiceSettings
 
 
 def help_text(command: str) -> str:
@@ -37,7 +37,9 @@ def test_about_reads_the_setting_itself():
                   about(ObjectConfig, "size_law", SIZE_LAWS), about(ObjectConfig, "gripper_fit"),
                   " or ".join(EXECUTORS)]),
     ("render", [about(RenderConfig, "samples"), about(RenderSettings, "ir", IR_MODES)]),
-    ("serve", [about(Limits, "max_grasps_per_request"), about(Limits, "rate_burst")]),
+    ("serve", [about(Limits, "max_grasps_per_request"), about(Limits, "rate_burst"),
+               about(ServiceSettings, "port"), about(ServiceSettings, "workers"),
+               about(ServiceSettings, "executor", EXECUTORS)]),
     ("train", [about(TrainConfig, "iterations"), about(TrainConfig, "model", MODEL_NAMES),
                about(TrainConfig, "folds")]),
     ("crossval", [about(TrainConfig, "batch"), about(TrainConfig, "split", SPLIT_KINDS)]),

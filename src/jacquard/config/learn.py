@@ -15,6 +15,7 @@ INPUT_KINDS = ("rgb", "depth", "rgbd")
 DEPTHS = ("perfect", "stereo")  # which depth image a model reads
 SPLIT_KINDS = ("object", "image")  # held-out objects, or held-out images
 METRICS = ("rect", "sgt", "both")  # what jacquard evaluate computes
+DEVICE_CHOICES = ("auto", "cpu", "cuda")  # a learning command's torch device (or cuda:N)
 
 
 def _setting(default: object, about: str) -> object:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from jacquard.config.learn import DEVICE_CHOICES
 from jacquard.errors import JacquardError
-
-DEVICE_CHOICES = ("auto", "cpu", "cuda")
 
 
 def pick_device(name: str = "auto") -> torch.device:

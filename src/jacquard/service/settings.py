@@ -83,10 +83,10 @@ def read_limits(path: Path | None = None, **given: float | int | None) -> Limits
 
 class ServiceSettings(BaseModel):
     dataset: Path
-    host: str = "127.0.0.1"
-    port: int = Field(8000, ge=0, le=65535)
-    workers: int = Field(1, ge=1)
-    db: Path = Path("jacquard-service.sqlite")
+    host: str = Field("127.0.0.1", description="address to bind (a non-loopback one needs a token file)")
+    port: int = Field(8000, ge=0, le=65535, description="TCP port")
+    workers: int = Field(1, ge=1, description="trial worker processes (or Ray actors)")
+    db: Path = Field(Path("jacquard-service.sqlite"), description="SQLite job store (WAL)")
     token_file: Path | None = None  # one token per line; without it the server is open, loopback only
     admin_token_file: Path | None = None  # tokens that see every submission (and have no daily budget)
     hide_labels: bool = False
@@ -95,6 +95,7 @@ class ServiceSettings(BaseModel):
     scene_rect_results: bool = False
     # Host names an open (loopback) server answers besides 127.0.0.1, localhost and ::1.
     allowed_hosts: tuple[str, ...] = ()
-    executor: Literal[EXECUTORS] = "local"
+    executor: Literal[EXECUTORS] = Field("local", description="where trials run: worker processes here, "
+                                         "or Ray actors")
     ray_address: str | None = None
     limits: Limits = Limits()
