@@ -67,6 +67,11 @@ def about(model: type, name: str, choices: Sequence[str] = (), shown: Callable[[
     return f"{text} (default: {shown(default)})."
 
 
+def _given(options: dict[str, Any]) -> dict[str, Any]:
+    """The options the user gave (None: not given, so the setting keeps its own default)."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
 def _megabytes(n: int) -> str:
     return f"{n / 2**20:g} MB"
 
@@ -324,7 +329,7 @@ def train(
                "iterations": iterations, "batch": batch, "seed": seed, "augment": augment,
                "textures": str(textures) if textures else None,
                "pretrained": str(pretrained) if pretrained else None}
-    given = {k: v for k, v in options.items() if v is not None}
+    given = _given(options)
     config = TrainConfig(**given)
     with training_progress(err_console) as bar:
         task = bar.add_task("training", total=config.iterations, loss="-")
@@ -432,7 +437,7 @@ def crossval(
     options = {"fmt": fmt, "model": model, "input_kind": input_kind, "input_size": input_size,
                "depth": depth, "split": split, "folds": folds, "iterations": iterations, "batch": batch,
                "seed": seed, "augment": augment}
-    config = TrainConfig(data=str(data.resolve()), **{k: v for k, v in options.items() if v is not None})
+    config = TrainConfig(data=str(data.resolve()), **_given(options))
     with training_progress(err_console) as bar:
         task = bar.add_task("fold", total=config.iterations, loss="-")
         result = run_crossval(
@@ -480,11 +485,10 @@ def serve(
     limits = read_limits(limits_file, max_grasps_per_request=max_grasps, max_upload_bytes=upload,
                          max_request_bytes=None if upload is None else upload + 1024 * 1024,
                          rate_per_second=rate, rate_burst=burst)
-    given = {"host": host, "port": port, "workers": workers, "db": db, "executor": executor}
+    given = _given({"host": host, "port": port, "workers": workers, "db": db, "executor": executor})
     run_server(ServiceSettings(dataset=dataset, token_file=token_file, admin_token_file=admin_token_file,
                                hide_labels=hide_labels, scene_rect_results=scene_rect_results,
-                               ray_address=ray_address, limits=limits,
-                               **{k: v for k, v in given.items() if v is not None}))
+                               ray_address=ray_address, limits=limits, **given))
 
 
 def main() -> None:

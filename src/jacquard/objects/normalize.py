@@ -110,57 +110,57 @@ def largest_fitting(fits: Callable[[float], bool], lo: float, hi: float, steps: 
     return lo
 
 
-def draw_size(rng: np.random.Generator, rule: ObjectConfig, *, own_size_m: float | None,
+def draw_size(rng: np.random.Generator, config: ObjectConfig, *, own_size_m: float | None,
               min_part_width: float | None,
               fits_view: Callable[[float], bool] | None = None) -> SizeDraw:
-    """The longest side of one object by the size settings of ``rule`` (``size_law``,
+    """The longest side of one object by the size settings of ``config`` (``size_law``,
     ``size_range_m``, ``gripper_fit``, ``fit_width_m``, ``max_size_redraws``).
 
     ``min_part_width`` is the object's :func:`graspable_width` at longest side 1 (None: not known,
     no fit check); ``fits_view(size)`` says whether it can be framed whole at that size (None: not
     checked; ``jacquard.framing.view_fit``). ``metric`` uses ``own_size_m`` clamped to the range (a
     ValueError when unknown), never redrawn. A random size that fails a check (with
-    ``rule.gripper_fit``, a size at which even the narrowest part is wider than ``rule.fit_width_m``;
-    one too large for the view) is redrawn, at most ``rule.max_size_redraws`` times; then it is drawn from
+    ``config.gripper_fit``, a size at which even the narrowest part is wider than ``config.fit_width_m``;
+    one too large for the view) is redrawn, at most ``config.max_size_redraws`` times; then it is drawn from
     the law restricted to the sizes that pass (what endless redrawing would give; recorded as
     ``max_redraws + 1``). Only an object that fails even at the smallest size keeps its first draw
     (and is then reported ungraspable at its size, or fails to be framed).
     """
-    lo, hi = rule.size_range_m
+    lo, hi = config.size_range_m
 
     def grips(size: float) -> bool | None:
-        return None if min_part_width is None else bool(min_part_width * size <= rule.fit_width_m)
+        return None if min_part_width is None else bool(min_part_width * size <= config.fit_width_m)
 
     def viewed(size: float) -> bool | None:
         return None if fits_view is None else bool(fits_view(size))
 
     def passes(size: float) -> bool:
-        return (not rule.gripper_fit or grips(size) is not False) and viewed(size) is not False
+        return (not config.gripper_fit or grips(size) is not False) and viewed(size) is not False
 
     def made(size: float, redraws: int) -> SizeDraw:
-        return SizeDraw(size, rule.size_law, redraws, grips(size), own_size_m, viewed(size))
+        return SizeDraw(size, config.size_law, redraws, grips(size), own_size_m, viewed(size))
 
-    if rule.size_law == "metric":
+    if config.size_law == "metric":
         if own_size_m is None:
             raise ValueError("the metric size law needs the mesh's unit (ShapeNetSem's, or --unit for "
                              "a folder of meshes)")
         return made(float(np.clip(own_size_m, lo, hi)), 0)
-    first = draw_longest_side(rng, rule.size_range_m, rule.size_law)
+    first = draw_longest_side(rng, config.size_range_m, config.size_law)
     if passes(first):
         return made(first, 0)
-    for redraw in range(1, rule.max_size_redraws + 1):
-        size = draw_longest_side(rng, rule.size_range_m, rule.size_law)
+    for redraw in range(1, config.max_size_redraws + 1):
+        size = draw_longest_side(rng, config.size_range_m, config.size_law)
         if passes(size):
             return made(size, redraw)
     largest = hi
-    if rule.gripper_fit and min_part_width is not None:
-        largest = min(largest, rule.fit_width_m / min_part_width)
+    if config.gripper_fit and min_part_width is not None:
+        largest = min(largest, config.fit_width_m / min_part_width)
     if fits_view is not None and largest >= lo:
         largest = largest_fitting(fits_view, lo, largest)
     if largest >= lo:  # the law restricted to the sizes that pass: what endless redrawing would give
-        size = draw_longest_side(rng, (lo, min(hi, largest)), rule.size_law)
-        return made(size, rule.max_size_redraws + 1)
-    return made(first, rule.max_size_redraws)
+        size = draw_longest_side(rng, (lo, min(hi, largest)), config.size_law)
+        return made(size, config.max_size_redraws + 1)
+    return made(first, config.max_size_redraws)
 
 
 def footprint_and_height(vertices: np.ndarray) -> tuple[float, float]:
