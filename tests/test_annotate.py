@@ -133,3 +133,60 @@ def test_robust_labels_succeed_again_moved_and_fragile_successes_are_not_written
         results = run_trials(SceneState(obj, pose), poses, physics=gen.physics, gripper=gen.gripper,
                              trial=gen.trial, jaw=jaw)
         assert all(r.success for r in results)
+
+
+def _robust_positions_checking_every_success(box_scene, config: AnnotationConfig) -> tuple[list[tuple], int, int]:
+    """Pass 1 with robust labels as first written: every success of a chunk checked with every move,
+    then greedy dedup over the successes that held. Returns the positions, the checks' trials and how
+    many successes held."""
+    from jacquard.annotate.annotate import moved
+
+    obj, pose, camera, depth, mask, gen = box_scene
+    state = SceneState(obj, pose)
+    candidates = draw_candidates(camera, depth, mask, config.sampler, np.random.default_rng(5))
+    view = DepthView(camera, depth)
+    located = [(g, p) for g in candidates if (p := grasp_pose(view, g, gen.trial)) is not None]
+    held: list[Grasp] = []
+    kept: list[Grasp] = []
+    stale = checks = 0
+    for start in range(0, len(located), config.chunk):
+        part = located[start : start + config.chunk]
+        out = run_trials(state, [p for _, p in part], physics=gen.physics, gripper=gen.gripper,
+                         trial=gen.trial, jaw=0.02)
+        for (g, _), r in zip(part, out, strict=True):
+            if not r.success:
+                continue
+            poses = [grasp_pose(view, moved(g, m, camera.width / 1024), gen.trial) for m in config.robust_moves]
+            checks += len(poses)
+            again = run_trials(state, [p for p in poses if p is not None], physics=gen.physics,
+                               gripper=gen.gripper, trial=gen.trial, jaw=0.02)
+            if None not in poses and all(a.success for a in again):
+                held.append(g)
+        before = len(kept)
+        kept = [held[i] for i in deduplicate(held, config.dedup, camera.width)]
+        stale = stale + 1 if kept and len(kept) - before < config.min_new_positions else 0
+        if stale >= config.stale_chunks:
+            break
+    return [g.as_tuple()[:4] for g in kept], checks, len(held)
+
+
+def test_robust_checks_only_for_successes_that_could_be_positions(box_scene) -> None:
+    """A success that duplicates an earlier one of its batch that holds is not checked, and a success
+    that fails a robust move is not tried with the next: fewer robust trials, the same labels as
+    checking every success with every move."""
+    obj, pose, camera, depth, mask, gen = box_scene
+    scene = Scene(obj, pose, camera, gen.physics, gen.gripper, gen.trial, given_depth=depth, given_mask=mask)
+    config = _config(batch=40).model_copy(update={
+        "robust_moves": ((4.0, 4.0, 8.0, 1.15), (-4.0, -4.0, -8.0, 0.85)), "robust_moves_other_jaws": 0})
+    ann = annotate_scene(scene, np.random.default_rng(5), config)
+    first_jaw = [g.as_tuple()[:4] for g, j in zip(ann.grasps, ann.jaws_m, strict=True) if j == 0.02]
+    expected, checks, held = _robust_positions_checking_every_success(box_scene, config)
+    assert len(expected) >= 3 and ann.stats["pass1_fragile"] > 0
+    assert held > len(expected)  # successes that hold but duplicate a position: checked before
+    assert np.allclose(np.array(first_jaw), np.array(expected))
+    # every trial went to a success that became a position or was found fragile
+    moves = len(config.robust_moves)
+    assert ann.stats["robust_trials"] <= moves * (ann.stats["positions"] + ann.stats["pass1_fragile"]) < checks
+    # the same labels whatever the batch size (the skipping rule and the lazy checks together)
+    small = annotate_scene(scene, np.random.default_rng(5), config.model_copy(update={"batch": 4}))
+    assert small.grasps == ann.grasps and small.pose_records() == ann.pose_records()

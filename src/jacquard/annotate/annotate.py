@@ -132,24 +132,44 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     scale = camera.width / 1024.0
 
     def robust(found: list[tuple[Grasp, GraspPose]], jaw: float | None, moves: int) -> list[bool]:
-        """Which successes succeed again moved by each of the first ``moves`` robust moves (one batch
-        of trials; a move without a pose fails)."""
+        """Which successes succeed again moved by each of the first ``moves`` robust moves (a move
+        without a pose fails). One batch of trials per move, and a success that failed a move is not
+        tried with the next: the answer is the same, at fewer trials."""
         nonlocal robust_trials
         ok = [True] * len(found)
-        tried: list[tuple[int, GraspPose]] = []
-        for i, (row, pose) in enumerate(found):
-            for move in config.robust_moves[:moves]:
+        for move in config.robust_moves[:moves]:
+            tried: list[tuple[int, GraspPose]] = []
+            for i, (row, pose) in enumerate(found):
+                if not ok[i]:
+                    continue
                 p = grasp_pose(view, moved(row, move, scale), trial)
                 if p is None:
                     ok[i] = False
                 else:
                     tried.append((i, replace(p, jaw=pose.jaw)))
-        out = run_trials(state, [p for _, p in tried], physics=physics, gripper=gripper, trial=trial,
-                         jaw=jaw, nthread=config.threads) if tried else []
-        for (i, _), r in zip(tried, out, strict=True):
-            ok[i] = ok[i] and r.success
-        robust_trials += len(tried)
+            out = run_trials(state, [p for _, p in tried], physics=physics, gripper=gripper,
+                             trial=trial, jaw=jaw, nthread=config.threads) if tried else []
+            for (i, _), r in zip(tried, out, strict=True):
+                ok[i] = r.success
+            robust_trials += len(tried)
         return ok
+
+    def robust_positions(batch: list[tuple[Grasp, GraspPose]], new: list[int]) -> dict[int, bool]:
+        """Which of a batch's new successes (indices into ``batch``, in order) hold, decided only for
+        those that could become a position: a success covered by an earlier one of the batch that
+        holds is dropped by dedup whatever its own check says, so it is not checked. Checks the
+        successes that greedy dedup would keep if every unchecked one held, until those are all
+        checked; the positions kept are those of checking every success (dropping a success that
+        greedy dedup does not keep changes nothing after it)."""
+        holds: dict[int, bool] = {}
+        while True:
+            would_keep = kept_grasps.copy()
+            unchecked = [k for k in new if holds.get(k, True) and would_keep.add(batch[k][0])
+                         and k not in holds]
+            if not unchecked:
+                return holds
+            holds.update(zip(unchecked, robust([batch[k] for k in unchecked], first,
+                                               len(config.robust_moves)), strict=True))
 
     robust_trials = 0
     candidates = SceneCandidates(draw, view.has_surface, config)
@@ -184,12 +204,12 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
             out = run_trials(state, [p for _, p in batch], physics=physics, gripper=gripper,
                              trial=trial, jaw=first, nthread=config.threads) if batch else []
             results += out
-            # Robust labels: the batch's new successes are tried again, moved (each on its own, so the
-            # positions kept still depend only on the candidates before them).
+            # Robust labels: the batch's new successes that could become positions are tried again,
+            # moved (each on its own, so the positions kept still depend only on the candidates
+            # before them; a success that another one of the batch covers is never checked).
             new = [k for k, ((g, _), r) in enumerate(zip(batch, out, strict=True))
                    if r.success and not kept_grasps.covers(g)]
-            holds = dict(zip(new, robust([batch[k] for k in new], first, len(config.robust_moves)),
-                             strict=True))
+            holds = robust_positions(batch, new)
             for k, ((g, p), r) in enumerate(zip(batch, out, strict=True)):
                 successes += r.success
                 fragile += not holds.get(k, True)

@@ -36,6 +36,13 @@ class KeptGrasps:
                            & (angle_differences(k[:, 2], angle) < self._angle)
                            & (np.abs(k[:, 3] - opening) < self._opening)))
 
+    def copy(self) -> KeptGrasps:
+        """An independent copy: what the kept set would become, tried without changing this one."""
+        other = KeptGrasps.__new__(KeptGrasps)
+        other._position, other._angle, other._opening = self._position, self._angle, self._opening
+        other._rows = self._rows.copy()
+        return other
+
     def add(self, grasp: Grasp) -> bool:
         """Keep ``grasp`` unless it is covered; returns whether it was kept."""
         if self.covers(grasp):
