@@ -314,3 +314,64 @@ def test_the_cli_and_file_evaluation_load_no_torch():
     code = "import sys, jacquard.cli, jacquard.learn.evaluate; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_accuracies_by_the_judged_labels_opening():
+    """Images split by whether the label each prediction is judged against opens beyond the gripper:
+    rect and SGT per band, judged trials only; none unless both metrics ran."""
+    from jacquard.learn.evaluate import Evaluation, ImageResult
+    from jacquard.sgt.report import SGTReport
+
+    g = Grasp(1, 1, 0, 5, 2)
+    bands = {"a": False, "b": False, "c": False, "d": True, "e": True, "f": None}
+    rect = {"a": True, "b": True, "c": False, "d": True, "e": True, "f": True}
+    rows = [outcome("a", True, "success"), outcome("b", False, "dropped"), outcome("c", False, "not_lifted"),
+            outcome("d", False, "rejected_empty"), outcome("e", True, "scene_not_rebuilt", judged=False),
+            outcome("f", True, "success")]
+    results = [ImageResult(n, g, rect[n], None, None, bands[n]) for n in bands]
+    sgt = SGTReport([p for p, _ in rows], [o for _, o in rows])
+    by = Evaluation(results, "both", sgt=sgt).to_dict()["by_label_opening"]
+    assert by["within_gripper"] == {"images": 3, "rect_accuracy": 2 / 3, "sgt_accuracy": 1 / 3, "sgt_trials": 3}
+    assert by["beyond_gripper"] == {"images": 2, "rect_accuracy": 1.0, "sgt_accuracy": 0.0, "sgt_trials": 1}
+    assert Evaluation(results, "rect").to_dict()["by_label_opening"] is None
+    unbanded = [ImageResult("f", g, True, None, None, None)]
+    assert Evaluation(unbanded, "both", sgt=SGTReport([rows[5][0]], [rows[5][1]])).by_label_opening() is None
+
+
+def test_the_judged_label_and_its_band_on_a_generated_dataset(generated):
+    """Each scene predicted by its widest label: it is judged against that label (its own match), and
+    its band is that label's written opening (scene.json) against the gripper's largest; the table
+    prints the bands."""
+    from rich.console import Console
+
+    from jacquard.learn.evaluate import judged_label
+    from jacquard.metrics import TruthSet
+    from jacquard.progress import print_evaluation
+
+    data = EvalData(generated)
+    preds, expected = [], {}
+    for i, name in enumerate(data.names()):
+        openings, largest = data.label_openings_m(name)
+        widest = int(np.argmax(openings))
+        label = data.truth(name).grasps[widest]
+        preds.append(Prediction(name, label, i))
+        assert openings[judged_label(label, TruthSet(data.truth(name).grasps))] == openings[widest]
+        expected[name] = openings[widest] > largest
+    e = evaluate_predictions(data, preds, "both")
+    assert {r.name: r.beyond_gripper for r in e.results} == expected
+    figures = e.to_dict()
+    by = figures["by_label_opening"]
+    assert by["within_gripper"]["images"] + by["beyond_gripper"]["images"] == 4
+    assert by["within_gripper"]["images"] == sum(not v for v in expected.values())
+    # judged against the nearest label's centre when the prediction matches none
+    truths = data.truth(data.names()[0]).grasps
+    far = truths[0].translated(500.0, 0.0)
+    nearest = min(range(len(truths)), key=lambda i: math.hypot(truths[i].x - far.x, truths[i].y - far.y))
+    assert judged_label(far, TruthSet(truths)) == nearest
+    assert judged_label(far, TruthSet([])) is None
+    console = Console(record=True, width=250, file=io.StringIO())
+    print_evaluation(console, Console(file=io.StringIO()), "t", figures)
+    text = console.export_text()
+    for key, label in (("within_gripper", "within"), ("beyond_gripper", "beyond")):
+        assert (f"label opening {label} the gripper's" in text) == (by[key]["images"] > 0)
+    assert EvalData(generated).label_openings_m(data.names()[0])[1] == pytest.approx(0.10)

@@ -168,6 +168,8 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
                   _paired(figures.get("sgt_paired")))
     for label, ours, base in _disagreement_rows(figures):
         t.add_row(label, ours, base, "", "")
+    for label, cells, images in _opening_rows(figures.get("by_label_opening")):
+        t.add_row(label, cells, "", images, "")
     console.print(t)
     if figures["sgt_unjudged"]:
         err_console.print(f"[bold yellow]warning:[/] {figures['sgt_unjudged']} scenes could not be judged "
@@ -200,6 +202,18 @@ def _disagreement_rows(figures: dict) -> list[tuple[str, str, str]]:
         for reason, _ in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
             rows.append((f"  {reason}", _proportion(ours, reason), _proportion(base, reason)))
     return rows
+
+
+OPENING_LABELS = {"within_gripper": "rect / SGT, label opening within the gripper's",
+                  "beyond_gripper": "rect / SGT, label opening beyond the gripper's"}
+
+
+def _opening_rows(by_opening: dict | None) -> list[tuple[str, str, str]]:
+    """(label, ``rect / SGT`` of the predictions, images) per band of the judged label's opening."""
+    if not by_opening:
+        return []
+    return [(label, f"{percent(b['rect_accuracy'])} / {percent(b['sgt_accuracy'])}", str(b["images"]))
+            for key, label in OPENING_LABELS.items() if (b := by_opening[key])["images"]]
 
 
 def _proportion(p: dict | None, reason: str | None = None) -> str:

@@ -15,7 +15,10 @@ they are evaluated here the same way, in the images' own pixels:
 * where the two metrics **disagree** on the same predictions (:func:`disagreement`), for the predictions
   and for the baseline: the rectangle-correct ones that SGT fails, by the trial's outcome reason, and
   the SGT successes that the rectangle metric calls wrong; these need both metrics (``--metric both``
-  on a dataset with scene files) and count judged trials only.
+  on a dataset with scene files) and count judged trials only;
+* both accuracies **by the opening of the label** each prediction is judged against (within the
+  gripper's largest opening, or beyond it: a part near the gripper's capacity), where the two
+  metrics part most (:meth:`Evaluation.by_label_opening`).
 
 A prediction on a scene the dataset does not have is listed in ``unknown_scenes`` and left out of
 every accuracy. Only numpy here: torch is not needed to evaluate a file.
@@ -23,6 +26,7 @@ every accuracy. Only numpy here: torch is not needed to evaluate a file.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
@@ -36,7 +40,7 @@ from jacquard.config.learn import DATASET_FORMATS, METRICS
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp
 from jacquard.learn.baseline import mask_baseline
-from jacquard.metrics import TruthSet, is_correct
+from jacquard.metrics import TruthSet, is_correct, match
 from jacquard.sgt.predictions import Prediction, PredictionFile, check_resolution, in_image_pixels, top1
 
 if TYPE_CHECKING:  # the simulator is loaded only when SGT runs
@@ -117,6 +121,19 @@ class EvalData:
         col = min(max(round(x), 0), depth.shape[1] - 1)
         return AnnotationConfig().first_jaw_m * camera.intrinsics.fx / float(depth[row, col])
 
+    def label_openings_m(self, name: str) -> tuple[list[float], float] | None:
+        """The written opening in metres of each ground-truth rectangle (in ``truth(name).grasps``'
+        order) and the gripper's largest opening, from the scene's ``scene.json``; None where the
+        scene has none (Cornell, the real samples) or its grasp records do not match its rows."""
+        s = self._scenes[name]
+        if self.fmt != "jacquard" or not s.has("scene"):
+            return None
+        record = json.loads(s.path("scene").read_text())
+        openings = [float(g["opening"]) for g in record.get("grasps") or []]
+        if len(openings) != len(self.truth(name).grasps) or "max_opening" not in record.get("gripper", {}):
+            return None
+        return openings, float(record["gripper"]["max_opening"])
+
     def picture(self, name: str) -> np.ndarray | None:
         """The image to draw rectangles on (RGB; the shaded height for a geometry-only scene)."""
         s = self._scenes[name]
@@ -136,6 +153,18 @@ class ImageResult:
     correct: bool
     baseline: Grasp | None
     baseline_correct: bool | None
+    beyond_gripper: bool | None = None  # the label it is judged against opens wider than the gripper
+
+
+def judged_label(pred: Grasp, truths: TruthSet) -> int | None:
+    """The ground-truth rectangle a prediction is compared with: the one it matches (the rectangle
+    metric's best), else the one whose centre is nearest; None for an image without rectangles."""
+    if not len(truths):
+        return None
+    found = match(pred, truths)
+    if found is not None:
+        return found.index
+    return int(np.argmin(np.hypot(truths.params[:, 0] - pred.x, truths.params[:, 1] - pred.y)))
 
 
 def _rate(flags: Sequence[bool]) -> float | None:
@@ -290,6 +319,26 @@ class Evaluation:
                                       if r.baseline_correct is not None})
         return {**ours, **{f"baseline_{k}": v for k, v in base.items()}}
 
+    def by_label_opening(self) -> dict[str, dict] | None:
+        """Rectangle and SGT accuracy of the predictions split by whether the label each is judged
+        against (:func:`judged_label`) opens wider than the gripper can (real Jacquard writes 1.5 ×
+        the part's width, so those parts are over two thirds of the gripper's opening: a few degrees
+        off, a finger lands on them, where the rectangle metric still accepts 30°). None unless both
+        metrics ran on scenes with grasp records."""
+        if self.metric != "both" or self.sgt is None:
+            return None
+        banded = [r for r in self.results if r.beyond_gripper is not None]
+        if not banded:
+            return None
+        trials = {p.scene: o for p, o in self.sgt.rows() if o.judged}
+        out = {}
+        for key, beyond in (("within_gripper", False), ("beyond_gripper", True)):
+            part = [r for r in banded if r.beyond_gripper is beyond]
+            judged = [trials[r.name].success for r in part if r.name in trials]
+            out[key] = {"images": len(part), "rect_accuracy": _rate([r.correct for r in part]),
+                        "sgt_accuracy": _rate(judged), "sgt_trials": len(judged)}
+        return out
+
     def to_dict(self) -> dict:
         baseline_images = sum(r.baseline is not None for r in self.results)
         out = {
@@ -308,6 +357,7 @@ class Evaluation:
             "rect_paired": self.rect_paired,
             "sgt_paired": self.sgt_paired,
             **self.disagreements(),
+            "by_label_opening": self.by_label_opening(),
         }
         return out
 
@@ -349,8 +399,11 @@ def evaluate_predictions(
         base = mask_baseline(truth.mask) if truth.mask is not None else None
         if base is not None and (pad := data.pad_px(p.scene, base.x, base.y)) is not None:
             base = Grasp(base.x, base.y, base.theta, base.opening, pad)
+        widths = data.label_openings_m(p.scene) if metric == "both" else None
+        label = judged_label(p.grasp, truths) if widths is not None else None
+        beyond = None if label is None else widths[0][label] > widths[1]
         results.append(ImageResult(p.scene, p.grasp, is_correct(p.grasp, truths), base,
-                                   is_correct(base, truths) if base is not None else None))
+                                   is_correct(base, truths) if base is not None else None, beyond))
         if progress:
             progress("rect", 1)
     evaluation = Evaluation(results, metric, unknown)
