@@ -135,7 +135,8 @@ def test_robust_labels_succeed_again_moved_and_fragile_successes_are_not_written
         assert all(r.success for r in results)
 
 
-def _robust_positions_checking_every_success(box_scene, config: AnnotationConfig) -> tuple[list[tuple], int, int]:
+def _robust_positions_checking_every_success(box_scene, config: AnnotationConfig
+                                             ) -> tuple[list[tuple], int, int]:
     """Pass 1 with robust labels as first written: every success of a chunk checked with every move,
     then greedy dedup over the successes that held. Returns the positions, the checks' trials and how
     many successes held."""
@@ -156,7 +157,8 @@ def _robust_positions_checking_every_success(box_scene, config: AnnotationConfig
         for (g, _), r in zip(part, out, strict=True):
             if not r.success:
                 continue
-            poses = [grasp_pose(view, moved(g, m, camera.width / 1024), gen.trial) for m in config.robust_moves]
+            poses = [grasp_pose(view, moved(g, m, camera.width / 1024), gen.trial)
+                     for m in config.robust_moves]
             checks += len(poses)
             again = run_trials(state, [p for p in poses if p is not None], physics=gen.physics,
                                gripper=gen.gripper, trial=gen.trial, jaw=0.02)
@@ -186,7 +188,8 @@ def test_robust_checks_only_for_successes_that_could_be_positions(box_scene) -> 
     assert np.allclose(np.array(first_jaw), np.array(expected))
     # every trial went to a success that became a position or was found fragile
     moves = len(config.robust_moves)
-    assert ann.stats["robust_trials"] <= moves * (ann.stats["positions"] + ann.stats["pass1_fragile"]) < checks
+    checked = ann.stats["positions"] + ann.stats["pass1_fragile"]
+    assert ann.stats["robust_trials"] <= moves * checked < checks
     # the same labels whatever the batch size (the skipping rule and the lazy checks together)
     small = annotate_scene(scene, np.random.default_rng(5), config.model_copy(update={"batch": 4}))
     assert small.grasps == ann.grasps and small.pose_records() == ann.pose_records()

@@ -331,7 +331,8 @@ def test_accuracies_by_the_judged_labels_opening():
     results = [ImageResult(n, g, rect[n], None, None, bands[n]) for n in bands]
     sgt = SGTReport([p for p, _ in rows], [o for _, o in rows])
     by = Evaluation(results, "both", sgt=sgt).to_dict()["by_label_opening"]
-    assert by["within_gripper"] == {"images": 3, "rect_accuracy": 2 / 3, "sgt_accuracy": 1 / 3, "sgt_trials": 3}
+    assert by["within_gripper"] == {"images": 3, "rect_accuracy": 2 / 3, "sgt_accuracy": 1 / 3,
+                                    "sgt_trials": 3}
     assert by["beyond_gripper"] == {"images": 2, "rect_accuracy": 1.0, "sgt_accuracy": 0.0, "sgt_trials": 1}
     assert Evaluation(results, "rect").to_dict()["by_label_opening"] is None
     unbanded = [ImageResult("f", g, True, None, None, None)]
