@@ -487,6 +487,23 @@ def test_folder_source_is_recursive_sorted_and_names_unique(tmp_path: Path) -> N
     assert resolve_objects(tmp_path / "top.off")[0].name == "top"
 
 
+def test_folder_source_follows_linked_folders_once(tmp_path: Path) -> None:
+    """A set assembled from links to other sets' folders reads as the same folder of copies; a link
+    back up the tree is not walked round and round."""
+    elsewhere = tmp_path / "elsewhere"
+    for rel in ["duck/duck.obj", "mug/mug.stl"]:
+        (elsewhere / rel).parent.mkdir(parents=True, exist_ok=True)
+        trimesh.creation.box((0.1, 0.2, 0.3)).export(elsewhere / rel)
+    linked = tmp_path / "set"
+    linked.mkdir()
+    for name in ("duck", "mug"):
+        (linked / name).symlink_to(elsewhere / name, target_is_directory=True)
+    (linked / "mug" / "loop").symlink_to(linked, target_is_directory=True)  # inside elsewhere/mug
+    refs = resolve_objects(linked)
+    assert [r.path.relative_to(linked).as_posix() for r in refs] == ["duck/duck.obj", "mug/mug.stl"]
+    assert [r.name for r in refs] == ["duck", "mug"]
+
+
 @pytest.mark.parametrize("spec", ["builtin:0", "builtin:x", "no/such/place", "builtins"])
 def test_bad_specs(spec: str) -> None:
     with pytest.raises(ObjectError):

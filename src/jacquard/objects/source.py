@@ -12,6 +12,7 @@ A spec is one of
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -105,11 +106,25 @@ def resolve_objects(spec: str | Path, *, seed: int = 0) -> list[ObjectRef]:
     )
 
 
+def mesh_files(root: Path) -> list[Path]:
+    """The mesh files under ``root``, through linked folders too (a set assembled from links to other
+    sets is a folder of meshes like any other); a link back to a folder already walked is not
+    walked again. Sorted by path below ``root``."""
+    found, seen = [], set()
+    for folder, subfolders, names in os.walk(root, followlinks=True):
+        real = os.path.realpath(folder)
+        if real in seen:
+            subfolders[:] = []
+            continue
+        seen.add(real)
+        subfolders.sort()
+        found += [Path(folder) / n for n in names if Path(n).suffix.lower() in MESH_SUFFIXES
+                  and (Path(folder) / n).is_file()]
+    return sorted(found, key=lambda p: p.relative_to(root).as_posix())
+
+
 def _folder_refs(root: Path) -> list[ObjectRef]:
-    files = sorted(
-        (p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES),
-        key=lambda p: p.relative_to(root).as_posix(),
-    )
+    files = mesh_files(root)
     stems = [p.stem for p in files]
     refs = []
     for p in files:
