@@ -47,6 +47,7 @@ def test_run_folder_and_resume_is_bit_identical(tiny_dataset, tmp_path):
     train(cfg, run, resume=True, device="cpu", changes={"iterations": 4})
     a, b = load_run(tmp_path / "straight"), load_run(run)
     assert b.iteration == 4
+    assert a.model.options == b.model.options  # the opening calibration included, if any
     for key, value in a.model.state_dict().items():
         assert torch.equal(value, b.model.state_dict()[key]), key
     def losses(folder: Path) -> list[float]:
@@ -150,3 +151,45 @@ def test_crossval_two_folds_reports_mean_and_std(tiny_dataset, tmp_path):
     assert sum(pooled[k] for k in ("both", "only_predictions", "only_baseline", "neither")) == 3
     assert pooled["only_baseline"] == sum(f["rect_paired"]["only_baseline"] for f in result["folds"])
     assert (out / "fold-1" / "checkpoint.pt").is_file() and (out / "crossval.json").is_file()
+
+
+def test_calibrate_opening_is_the_median_label_to_prediction_ratio(tiny_dataset, monkeypatch):
+    """Predictions at half (and a third of) their labels' opening, each still matching its label:
+    the scale is the median of label / prediction; none matches: no scale."""
+    from jacquard.grasp import Grasp
+
+    model = training.build_model("grconv", "rgbd", 64)
+    dataset = training.dataset_of(training.list_images(tiny_dataset, "jacquard"), model, "perfect")
+    samples = [dataset[i] for i in range(3)]
+
+    def fake(factors):
+        def predict(model, dataset, indices, batch, device):
+            return [(s, replace(Grasp(*s.grasps[0]), opening=s.grasps[0][3] * f))
+                    for s, f in zip(samples, factors, strict=False)]
+        return predict
+
+    monkeypatch.setattr(training, "predict_samples", fake([0.5, 0.5, 0.75]))
+    assert training.calibrate_opening(model, dataset, 2, torch.device("cpu"), 3) == pytest.approx(2.0)
+    monkeypatch.setattr(training, "predict_samples",
+                        lambda *a: [(s, Grasp(*s.grasps[0]).translated(500.0, 500.0)) for s in samples])
+    assert training.calibrate_opening(model, dataset, 2, torch.device("cpu"), 3) is None
+
+
+def test_a_run_ends_calibrated_and_writes_scaled_openings(tiny_dataset, tmp_path, monkeypatch):
+    """The scale found when training ends is in the config and the checkpoint; predictions' openings
+    are the map's times the scale; a resumed run trains without it and ends calibrated again."""
+    monkeypatch.setattr(training, "calibrate_opening", lambda *a: 1.7)
+    run = tmp_path / "run"
+    train(config(tiny_dataset, iterations=2), run, device="cpu")
+    loaded = load_run(run)
+    assert loaded.model.options["opening_scale"] == 1.7
+    assert json.loads((run / "config.json").read_text())["model"]["options"]["opening_scale"] == 1.7
+    images = torch.stack([training.dataset_of(training.list_images(tiny_dataset, "jacquard"), loaded.model,
+                                              "perfect")[0].image])
+    scaled = loaded.model.predict(images)[0]
+    loaded.model.options.pop("opening_scale")
+    raw = loaded.model.predict(images)[0]
+    assert scaled.opening == pytest.approx(1.7 * raw.opening) and (scaled.x, scaled.y) == (raw.x, raw.y)
+    monkeypatch.setattr(training, "calibrate_opening", lambda *a: 1.3)
+    train(config(tiny_dataset, iterations=3), run, resume=True, device="cpu", changes={"iterations": 3})
+    assert load_run(run).model.options["opening_scale"] == 1.3 and load_run(run).iteration == 3

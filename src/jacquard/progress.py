@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -148,7 +149,8 @@ def print_training_summary(console: Console, out: Path, result) -> None:
     t = Table(title=f"trained {out}")
     for name in ("iterations", "last loss", "held-out rect accuracy", "mask baseline"):
         t.add_column(name, justify="right")
-    t.add_row(str(result.iterations), f"{result.last_loss:.4g}", percent(result.heldout_rect_accuracy),
+    loss = "n/a" if math.isnan(result.last_loss) else f"{result.last_loss:.4g}"  # no iteration run
+    t.add_row(str(result.iterations), loss, percent(result.heldout_rect_accuracy),
               percent(result.baseline_rect_accuracy))
     console.print(t)
 

@@ -29,6 +29,8 @@ class GraspModel(torch.nn.Module):
     name: str = ""
     # Options the trainer sets from the training labels before the first step (``train.label_options``).
     label_options: tuple[str, ...] = ()
+    # Whether the trainer calibrates the openings it writes when training ends (``opening_scale``).
+    calibrates_opening: bool = False
 
     def __init__(self, input_kind: str, input_size: int, options: dict[str, Any]) -> None:
         super().__init__()

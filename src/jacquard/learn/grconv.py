@@ -39,6 +39,11 @@ set at training from the labels (:func:`jacquard.learn.data.label_jaw`: the medi
 position's first row, the 2 cm pad every Jacquard position was found with), so SGT runs the pad the
 labels were tried with; without it (runs trained before the option) half the opening, as GG-CNN
 writes it, which asks for 5–7 cm pads on wide grasps (docs/learning.md measures the difference).
+The opening is multiplied by the ``opening_scale`` option, set when training ends
+(:func:`jacquard.learn.train.calibrate_opening`): the width map, a regression at the quality peak,
+comes out at about 0.8 of the label it matches (on held-out images as on unseen meshes), and an
+opening too narrow lands a finger on the part where the label's would not; runs trained before the
+option write the map's own opening.
 """
 
 from __future__ import annotations
@@ -91,14 +96,20 @@ class GRConvNet(GraspModel):
 
     name = "grconv"
     label_options = ("jaw",)
+    calibrates_opening = True
 
     def __init__(self, input_kind: str = "rgbd", input_size: int = 224, blocks: int = 3,
-                 max_opening: float = 0.5, blur_sigma: float = 2.0, jaw: float | None = None) -> None:
+                 max_opening: float = 0.5, blur_sigma: float = 2.0, jaw: float | None = None,
+                 opening_scale: float | None = None) -> None:
         options = {"blocks": int(blocks), "max_opening": float(max_opening), "blur_sigma": float(blur_sigma)}
         if jaw is not None:
             if not 0 < jaw <= 1:
                 raise ValueError(f"grconv's jaw is a fraction of the input size in (0, 1], got {jaw}")
             options["jaw"] = float(jaw)
+        if opening_scale is not None:
+            if not opening_scale > 0:
+                raise ValueError(f"grconv's opening_scale must be positive, got {opening_scale}")
+            options["opening_scale"] = float(opening_scale)
         super().__init__(input_kind, input_size, options)
         if input_size % DOWNSAMPLING or input_size <= 0:
             raise ValueError(f"grconv needs an input size that is a multiple of {DOWNSAMPLING}, "
@@ -145,8 +156,8 @@ class GRConvNet(GraspModel):
         with eval_mode(self):
             maps = self(images)
         jaw = self.options.get("jaw")
-        return maps_to_grasps(maps, k, self.max_opening_px, self.options["blur_sigma"],
-                              jaw * self.input_size if jaw is not None else None)
+        return maps_to_grasps(maps, k, self.max_opening_px * self.options.get("opening_scale", 1.0),
+                              self.options["blur_sigma"], jaw * self.input_size if jaw is not None else None)
 
 
 def draw_targets(grasps: np.ndarray, size: int, max_opening_px: float) -> np.ndarray:

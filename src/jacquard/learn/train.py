@@ -52,7 +52,7 @@ from jacquard.learn.data import (
 from jacquard.learn.device import pick_device
 from jacquard.learn.models import MODELS, GraspModel, build_model, model_from_config
 from jacquard.learn.split import Split, make_split
-from jacquard.metrics import is_correct
+from jacquard.metrics import is_correct, match
 from jacquard.seeds import derive_seed
 from jacquard.sgt.predictions import Prediction
 
@@ -194,15 +194,22 @@ def load_run(folder: str | Path, device: torch.device | None = None) -> Run:
     except Exception as e:  # torch raises many kinds on a damaged file
         why = f"{type(e).__name__}: {(str(e).splitlines() or [''])[0]}"
         raise DataError(path, f"unreadable checkpoint ({why})") from None
-    if checkpoint.get("model_config") != model_config:
-        theirs = checkpoint.get("model_config") or {}
+    theirs = checkpoint.get("model_config") or {}
+    if uncalibrated(theirs) != uncalibrated(model_config):
         raise DataError(path, f"checkpoint of another model: {describe(theirs)}, the run's config says "
                               f"{describe(model_config)}")
-    model = model_from_config(model_config)
+    model = model_from_config(theirs)  # the calibration that goes with these weights
     load_weights(model, checkpoint["model"], path)
     if device is not None:
         model.to(device)
     return Run(folder, config, split, model, checkpoint)
+
+
+def uncalibrated(model_config: dict) -> dict:
+    """A model config without the opening calibration, which a resumed run drops from its config
+    before its next checkpoint and sets again when it ends."""
+    options = {k: v for k, v in (model_config.get("options") or {}).items() if k != "opening_scale"}
+    return {**model_config, "options": options}
 
 
 def describe(model_config: dict) -> str:
@@ -293,6 +300,18 @@ def heldout_accuracy(model: GraspModel, dataset: GraspDataset, batch: int, devic
     indices = list(range(min(limit, len(dataset))))
     pairs = predict_samples(model, dataset, indices, batch, device)
     return sum(is_correct(g, [Grasp(*row) for row in s.grasps]) for s, g in pairs) / max(1, len(pairs))
+
+
+def calibrate_opening(model: GraspModel, dataset: GraspDataset, batch: int, device: torch.device,
+                      limit: int) -> float | None:
+    """The ``opening_scale`` that makes the model's top-1 openings match, at the median, those of the
+    labels they match (rectangle metric) on the first ``limit`` images; None when none matches.
+    Measured on the map's own openings (the model without a scale), so it does not depend on an
+    earlier calibration."""
+    pairs = predict_samples(model, dataset, list(range(min(limit, len(dataset)))), batch, device)
+    ratios = [found.truth.opening / g.opening for s, g in pairs
+              if (found := match(g, [Grasp(*row) for row in s.grasps])) is not None and g.opening > 0]
+    return float(np.median(ratios)) if ratios else None
 
 
 def baseline_accuracy(dataset: GraspDataset, limit: int, jaw_px: float | None = None) -> float | None:
@@ -390,6 +409,9 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
         out.mkdir(parents=True, exist_ok=True)
         split.save(out / SPLIT_FILE)
         log = MetricsLog(out / METRICS_FILE)
+    # Training and its held-out figures use the width map's own openings; the calibrated scale is
+    # set again when training ends (a resumed run ends as the same run trained straight would).
+    model.options.pop("opening_scale", None)
     write_run_config(out, config, model, plan)  # on resume: the iterations may have grown
 
     train_set = dataset_of(split.select(refs, "train"), model, config.depth, make_augment(config),
@@ -427,6 +449,18 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
             save_checkpoint(out, model, optimizer, done)
         if on_iteration:
             on_iteration(done, config.iterations, loss_value)
+    if model.calibrates_opening:
+        # The openings it writes, calibrated on the held-out images (the training ones if there are
+        # none); config and checkpoint both carry the scale (load_run checks they agree).
+        calibration = test_set if len(test_set) else train_set
+        scale = calibrate_opening(model, calibration, config.batch, dev, config.eval_images)
+        if scale is not None:
+            model.options["opening_scale"] = scale
+            accuracy = heldout_accuracy(model, test_set, config.batch, dev, config.eval_images)
+            log.write({"iteration": config.iterations, "opening_scale": scale,
+                       "heldout_rect_accuracy": accuracy, "baseline_rect_accuracy": baseline})
+            write_run_config(out, config, model, plan)
+            save_checkpoint(out, model, optimizer, config.iterations)
     from jacquard.learn.plots import plot_metrics
 
     plot_metrics(read_metrics(out / METRICS_FILE), out / CURVES_FILE, title=f"{model.name} on {config.data}")
