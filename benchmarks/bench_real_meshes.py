@@ -127,6 +127,9 @@ def main() -> None:
     p.add_argument("--gripper-fit", action=argparse.BooleanOptionalAction, default=None,
                    help="redraw sizes that fit the gripper nowhere (default: the generator's default)")
     p.add_argument("--candidates", type=int, default=None, help="default: the generator's default")
+    p.add_argument("--decomposition-time-limit", type=float, default=400.0,
+                   help="CoACD's wall-clock limit, s (not a dataset setting; the generator's 60 s times "
+                   "slow meshes out on a loaded machine, which the benchmark would count as lost scenes)")
     p.add_argument("--workers", type=int, default=process_cpu_count())
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-render", action="store_true",
@@ -136,7 +139,8 @@ def main() -> None:
     folder = args.objects or real_mesh_folder(args.which)
     overrides: dict = {"seed": args.seed, "scenes_per_object": args.scenes_per_object,
                        "resolution": args.resolution,
-                       "objects": {"size_law": args.size_law, "gripper_fit": args.gripper_fit},
+                       "objects": {"size_law": args.size_law, "gripper_fit": args.gripper_fit,
+                                   "decomposition": {"time_limit_s": args.decomposition_time_limit}},
                        "annotation": {"sampler": {"candidates": args.candidates}}}
     if args.no_render:
         overrides["render"] = {"enabled": False}
