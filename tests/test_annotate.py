@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from jacquard.annotate.annotate import annotate_scene, grasp_pose
-from jacquard.annotate.dedup import deduplicate
+from jacquard.annotate.dedup import FailedRegions, deduplicate
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import jacquard_camera
-from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, DedupConfig, SamplerConfig
 from jacquard.config.generate import GenerateConfig
 from jacquard.grasp import DepthView, Grasp
 from jacquard.objects.source import prepare_object, resolve_objects
@@ -36,7 +36,7 @@ def box_scene():
 def _config(batch: int) -> AnnotationConfig:
     return AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=40, batch=batch,
                             min_new_positions=2, stale_chunks=2, min_positions=0,  # no top-up
-                            robust_moves=())  # the skipping rule alone
+                            robust_moves=(), skip_failed_regions=0)  # the skipping rule alone
 
 
 def _positions_without_skipping(box_scene, config: AnnotationConfig) -> list[tuple]:
@@ -193,3 +193,62 @@ def test_robust_checks_only_for_successes_that_could_be_positions(box_scene) -> 
     # the same labels whatever the batch size (the skipping rule and the lazy checks together)
     small = annotate_scene(scene, np.random.default_rng(5), config.model_copy(update={"batch": 4}))
     assert small.grasps == ann.grasps and small.pose_records() == ann.pose_records()
+
+
+def test_failed_regions_are_where_trials_failed_and_none_succeeded() -> None:
+    region = DedupConfig(position_px=10, angle_deg=10, opening_px=15)
+    regions = FailedRegions(3, region, image_width=1024)
+    grasp = Grasp(100, 100, 0, 40, 20)
+    for dx in (0, 3, 6):
+        regions.record(Grasp(100 + dx, 100, 2, 45, 20), success=False)
+    assert regions.hopeless(grasp)
+    assert not regions.hopeless(Grasp(100, 100, 30, 40, 20))  # turned: another region
+    assert not regions.hopeless(Grasp(100, 100, 0, 70, 20))  # opened wider: another region
+    assert not regions.hopeless(Grasp(112, 100, 0, 40, 20))  # two of the three failures are near
+    assert not FailedRegions(3, region, image_width=512).hopeless(Grasp(50, 50, 0, 20, 10))  # scaled
+    regions.record(Grasp(104, 102, -3, 38, 20), success=True)
+    assert not regions.hopeless(grasp)  # something holds there
+    off = FailedRegions(0, region)
+    for _ in range(5):
+        off.record(grasp, success=False)
+    assert not off.hopeless(grasp)
+
+
+def _skipping(batch: int, skip: int) -> AnnotationConfig:
+    # a wide region so that the box at 256 px has failed regions within 120 candidates
+    return AnnotationConfig(sampler=SamplerConfig(candidates=120), chunk=40, batch=batch,
+                            min_new_positions=2, stale_chunks=0, min_positions=0, robust_moves=(),
+                            skip_failed_regions=skip,
+                            failed_region=DedupConfig(position_px=80, angle_deg=30, opening_px=80))
+
+
+@pytest.fixture(scope="module")
+def lumps_scene() -> Scene:
+    """The built-in whose pass 1 fails most often (a third of its trials)."""
+    config = GenerateConfig()
+    obj = prepare_object(resolve_objects("builtin:6", seed=0)[5], 1, config.objects)
+    assert "lumps" in obj.name
+    pose = settle(obj, 2, config.physics, config.settle).require().pose
+    camera = jacquard_camera(RES)
+    depth, mask = MeshRaycaster(obj.mesh_vertices, obj.mesh_faces).render(
+        camera, (pose.position, pose.quaternion))
+    return Scene(obj, pose, camera, config.physics, config.gripper, config.trial,
+                 given_depth=depth.astype(np.float32), given_mask=mask)
+
+
+def test_failed_regions_are_not_simulated_and_the_labels_do_not_depend_on_batch(lumps_scene) -> None:
+    def run(config: AnnotationConfig):
+        return annotate_scene(lumps_scene, np.random.default_rng(5), config)
+
+    every = run(_skipping(40, skip=0))
+    whole, small = run(_skipping(40, skip=2)), run(_skipping(4, skip=2))
+    assert every.stats["pass1_skipped_failed_regions"] == 0
+    s = whole.stats
+    assert s["pass1_skipped_failed_regions"] > 0
+    assert s["pass1_tried"] + s["pass1_skipped_failed_regions"] + s["pass1_skipped_duplicates"] \
+        + s["pass1_without_pose"] == s["located"]
+    assert s["pass1_tried"] < every.stats["pass1_tried"]
+    # only earlier chunks decide what is skipped: the first chunk is tried as without the rule
+    assert every.stats["pass1_new_positions_by_chunk"][0] == s["pass1_new_positions_by_chunk"][0]
+    assert small.grasps == whole.grasps and small.pose_records() == whole.pose_records()
+    assert s["positions"] >= 1

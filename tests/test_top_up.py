@@ -35,9 +35,11 @@ def box_scene() -> Scene:
     return scene_at_rest(obj, settle(obj, 2, config.physics, config.settle).require().pose, config)
 
 
-def _annotate(scene: Scene, min_positions: int, factor: int = 3, seed: int = 3) -> Annotation:
+def _annotate(scene: Scene, min_positions: int, factor: int = 3, seed: int = 3,
+              dry_chunks: int = 0) -> Annotation:
     config = AnnotationConfig(sampler=SamplerConfig(candidates=CANDIDATES), chunk=20, batch=10,
-                              min_positions=min_positions, max_candidates_factor=factor)
+                              min_positions=min_positions, max_candidates_factor=factor,
+                              top_up_dry_chunks=dry_chunks)
     return annotate_scene(scene, np.random.default_rng(seed), config)
 
 
@@ -76,6 +78,27 @@ def test_top_up_is_deterministic(box_scene: Scene) -> None:
     a, b = (_annotate(box_scene, min_positions=30, seed=8) for _ in range(2))
     assert a.stats["top_up_chunks"] >= 1
     assert a.grasps == b.grasps and a.pose_records() == b.pose_records() and a.stats == b.stats
+
+
+def test_top_up_ends_after_chunks_without_a_new_position(box_scene: Scene) -> None:
+    to_cap = _annotate(box_scene, min_positions=1000, factor=6)
+    assert to_cap.stats["candidates"] == 6 * CANDIDATES  # never enough: every top-up is drawn
+    for dry_chunks in (1, 2):
+        s = _annotate(box_scene, min_positions=1000, factor=6, dry_chunks=dry_chunks).stats
+        top_ups = s["pass1_new_positions_by_chunk"][-s["top_up_chunks"]:]
+        ended = s["top_up_chunks"] < to_cap.stats["top_up_chunks"]
+        assert ended or dry_chunks > 1  # one chunk in a row without a new position comes early here
+        if ended:
+            assert top_ups[-dry_chunks:] == [0] * dry_chunks  # it ended on its dry chunks …
+            top_ups = top_ups[:-dry_chunks]
+        run, longest = 0, 0
+        for n in top_ups:
+            run = run + 1 if n == 0 else 0
+            longest = max(longest, run)
+        assert longest < dry_chunks  # … and on no earlier ones
+        # the chunks it tried are the first of the run to the cap, found the same
+        assert to_cap.stats["pass1_new_positions_by_chunk"][: len(s["pass1_new_positions_by_chunk"])] \
+            == s["pass1_new_positions_by_chunk"]
 
 
 def test_a_scene_without_any_position_draws_no_more(box_scene: Scene, monkeypatch) -> None:

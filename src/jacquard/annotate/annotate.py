@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from jacquard.annotate.dedup import KeptGrasps
+from jacquard.annotate.dedup import FailedRegions, KeptGrasps
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
 from jacquard.config.annotate import AnnotationConfig
@@ -181,26 +181,38 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     # it is skipped unsimulated (this changes no label, only the cost), batch by batch.
     # A thin scene (fewer than min_positions) is never stale: it tries all its candidates, then
     # draws top-up chunks appended to them, one pass-1 chunk each. Appending keeps the prefix rule,
-    # and a scene that reaches min_positions stops exactly where it stopped without top-ups.
+    # and a scene that reaches min_positions stops exactly where it stopped without top-ups; a
+    # top-up may also end after top_up_dry_chunks top-up chunks in a row without a new position.
+    # Where trials of earlier chunks failed (at least skip_failed_regions near a candidate, none of
+    # them a success) the candidate is not simulated: the regions where nothing holds are most of
+    # pass 1's cost on real meshes. Only earlier chunks count, so the labels do not depend on batch.
     results: list = []
     kept_grasps = KeptGrasps(config.dedup, camera.width)
+    failed_regions = FailedRegions(config.skip_failed_regions, config.failed_region, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
-    successes = skipped = stale = start = fragile = unlocated = 0
+    successes = skipped = hopeless = stale = start = fragile = unlocated = 0
+    dry_top_ups = 0
+    new_by_chunk: list[int] = []
     while True:
         if start >= len(located):
             # A scene whose whole first draw found nothing is taken as ungraspable: no top-up.
-            if not kept or len(kept) >= config.min_positions or not candidates.top_up():
+            ended = bool(config.top_up_dry_chunks) and dry_top_ups >= config.top_up_dry_chunks
+            if not kept or len(kept) >= config.min_positions or ended or not candidates.top_up():
                 break
             continue
         chunk = located[start : start + config.chunk]
         start += len(chunk)
+        from_top_up = candidates.top_ups > 0
         before = len(kept)
+        simulated: list[tuple[Grasp, bool]] = []  # this chunk's, recorded for the next chunks
         for b in range(0, len(chunk), config.batch):
             part = chunk[b : b + config.batch]
             fresh = [g for g in part if not kept_grasps.covers(g)]
             skipped += len(part) - len(fresh)
-            batch = [found for g in fresh if (found := locate(g)) is not None]
-            unlocated += len(fresh) - len(batch)
+            hopeful = [g for g in fresh if not failed_regions.hopeless(g)]
+            hopeless += len(fresh) - len(hopeful)
+            batch = [found for g in hopeful if (found := locate(g)) is not None]
+            unlocated += len(hopeful) - len(batch)
             out = run_trials(state, [p for _, p in batch], physics=physics, gripper=gripper,
                              trial=trial, jaw=first, nthread=config.threads) if batch else []
             results += out
@@ -212,10 +224,17 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
             holds = robust_positions(batch, new)
             for k, ((g, p), r) in enumerate(zip(batch, out, strict=True)):
                 successes += r.success
+                if r.steps > 0:
+                    simulated.append((g, r.success))
                 fragile += not holds.get(k, True)
                 # Near-duplicates go before pass 2, so they cost no more trials.
                 if holds.get(k, False) and kept_grasps.add(g):
                     kept.append((g, p))
+        for g, success in simulated:
+            failed_regions.record(g, success)
+        new_by_chunk.append(len(kept) - before)
+        if from_top_up:
+            dry_top_ups = dry_top_ups + 1 if len(kept) == before else 0
         # A scene is stale only once it has positions: one without any gets every candidate before
         # it is declared to have none (a hard object's first success may come late).
         stale = stale + 1 if kept and len(kept) - before < config.min_new_positions else 0
@@ -253,10 +272,12 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         "located": len(located),
         "pass1_tried": len(results),
         "pass1_skipped_duplicates": skipped,
+        "pass1_skipped_failed_regions": hopeless,
         "pass1_without_pose": unlocated,
         "pass1_outcomes": dict(sorted(reasons.items())),
         "pass1_successes": successes,
         "positions": len(kept),
+        "pass1_new_positions_by_chunk": new_by_chunk,
         "pass2_trials": len(tries),
         "pass2_successes": sum(r.success for r in results2),
         "robust_trials": robust_trials,

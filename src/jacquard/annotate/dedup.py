@@ -1,4 +1,5 @@
-"""Remove near-duplicate grasps: one representative per cluster of similar rectangles."""
+"""Grasps near each other: near-duplicates removed (one representative per cluster of similar
+rectangles), and the regions where trials failed, which pass 1 does not simulate again."""
 
 from __future__ import annotations
 
@@ -10,12 +11,10 @@ from jacquard.config.annotate import DedupConfig
 from jacquard.grasp import Grasp, angle_differences
 
 
-class KeptGrasps:
-    """The representatives kept so far by greedy dedup, growing one grasp at a time.
-
-    ``covers(g)`` says whether ``g`` duplicates a kept grasp: such a grasp is dropped whatever comes
-    later, which lets annotation skip simulating candidates that could not add a position.
-    """
+class GraspSet:
+    """Grasps collected so far, and which of them are near a given grasp: closer than ``config``'s
+    thresholds in position, angle (modulo 180°) and opening all at once (px at 1024, scaled with
+    ``image_width``)."""
 
     def __init__(self, config: DedupConfig, image_width: int = 1024) -> None:
         s = image_width / 1024.0
@@ -27,28 +26,66 @@ class KeptGrasps:
     def __len__(self) -> int:
         return len(self._rows)
 
-    def covers(self, grasp: Grasp) -> bool:
+    def count_near(self, grasp: Grasp) -> int:
         if not len(self._rows):
-            return False
+            return 0
         x, y, angle, opening = grasp.as_tuple()[:4]
         k = self._rows
-        return bool(np.any((np.hypot(k[:, 0] - x, k[:, 1] - y) < self._position)
-                           & (angle_differences(k[:, 2], angle) < self._angle)
-                           & (np.abs(k[:, 3] - opening) < self._opening)))
+        return int(np.count_nonzero((np.hypot(k[:, 0] - x, k[:, 1] - y) < self._position)
+                                    & (angle_differences(k[:, 2], angle) < self._angle)
+                                    & (np.abs(k[:, 3] - opening) < self._opening)))
 
-    def copy(self) -> KeptGrasps:
-        """An independent copy: what the kept set would become, tried without changing this one."""
-        other = KeptGrasps.__new__(KeptGrasps)
+    def covers(self, grasp: Grasp) -> bool:
+        return self.count_near(grasp) > 0
+
+    def append(self, grasp: Grasp) -> None:
+        self._rows = np.vstack([self._rows, np.array(grasp.as_tuple()[:4], dtype=float)])
+
+    def copy(self) -> GraspSet:
+        """An independent copy: what the set would become, tried without changing this one."""
+        other = type(self).__new__(type(self))
         other._position, other._angle, other._opening = self._position, self._angle, self._opening
         other._rows = self._rows.copy()
         return other
+
+
+class KeptGrasps(GraspSet):
+    """The representatives kept so far by greedy dedup, growing one grasp at a time.
+
+    ``covers(g)`` says whether ``g`` duplicates a kept grasp: such a grasp is dropped whatever comes
+    later, which lets annotation skip simulating candidates that could not add a position.
+    """
 
     def add(self, grasp: Grasp) -> bool:
         """Keep ``grasp`` unless it is covered; returns whether it was kept."""
         if self.covers(grasp):
             return False
-        self._rows = np.vstack([self._rows, np.array(grasp.as_tuple()[:4], dtype=float)])
+        self.append(grasp)
         return True
+
+
+class FailedRegions:
+    """Where simulated trials have failed and nothing has succeeded: pass 1 does not simulate there.
+
+    On real meshes most of pass 1 is simulated failures in regions where nothing holds (a rim too
+    wide, a side too smooth): a candidate with ``failures`` failed trials near it (thresholds
+    ``region``) and no success near it is skipped. Only simulated failures count (a kinematic
+    rejection costs nothing to repeat), and a success that failed its robust check still counts as
+    a success. ``failures`` 0: off.
+    """
+
+    def __init__(self, failures: int, region: DedupConfig, image_width: int = 1024) -> None:
+        self.failures = failures
+        self._failed = GraspSet(region, image_width)
+        self._succeeded = GraspSet(region, image_width)
+
+    def hopeless(self, grasp: Grasp) -> bool:
+        return bool(self.failures) and self._failed.count_near(grasp) >= self.failures \
+            and not self._succeeded.covers(grasp)
+
+    def record(self, grasp: Grasp, success: bool) -> None:
+        """One simulated pass-1 trial's outcome (not for kinematic rejections)."""
+        (self._succeeded if success else self._failed).append(grasp)
 
 
 def deduplicate(grasps: Sequence[Grasp], config: DedupConfig, image_width: int = 1024) -> list[int]:

@@ -124,6 +124,17 @@ class AnnotationConfig(BaseModel):
     max_candidates_factor: int = Field(
         4, ge=1, description="a thin scene draws at most this many × sampler.candidates candidates in all "
         "(1: no top-up)")
+    top_up_dry_chunks: int = Field(
+        0, ge=0, description="this many top-up chunks in a row without a new position end the top-up, "
+        "a speed option for thin scenes: 2 halves their cost and their positions on real meshes "
+        "(docs/trial.md; 0, the default: top up to min_positions or the cap)")
+    skip_failed_regions: int = Field(
+        3, ge=0, description="pass 1 does not simulate a candidate near which at least this many trials of "
+        "earlier chunks failed and none succeeded (near: failed_region; 0: off; docs/speed.md)")
+    failed_region: DedupConfig = Field(
+        default_factory=lambda: DedupConfig(position_px=10.0, angle_deg=10.0, opening_px=15.0),
+        description="how near an earlier trial counts for skip_failed_regions (px at 1024, scaled with "
+        "the image)")
     robust_moves: tuple[tuple[float, float, float, float], ...] = Field(
         ROBUST_MOVES, description="robust labels: a success is written only if the same rectangle moved by "
         "each of these also succeeds: (px along the closing direction, px along the jaws, degrees, "
