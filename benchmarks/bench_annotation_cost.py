@@ -98,9 +98,12 @@ def report(name: str, rows: list[dict]) -> dict:
     same = sum(r["identical"] for r in rows)
     print(f"\n{name}: {len(rows)} scenes, grasps identical in {same}")
     print(f"  {'figure':<36} {'before':>10} {'after':>10} {'after/before':>13}")
+    def shown(v: float) -> str:
+        return f"{v:,.0f}" if float(v).is_integer() or abs(v) >= 1000 else f"{v:.2f}"
+
     for key in b:
         ratio = f"{a[key] / b[key]:.2f}" if b[key] else ""
-        print(f"  {key:<36} {b[key]:>10.4g} {a[key]:>10.4g} {ratio:>13}")
+        print(f"  {key:<36} {shown(b[key]):>10} {shown(a[key]):>10} {ratio:>13}")
     return {"before": b, "after": a, "identical": same}
 
 
