@@ -190,7 +190,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     kept_grasps = KeptGrasps(config.dedup, camera.width)
     failed_regions = FailedRegions(config.skip_failed_regions, config.failed_region, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
-    successes = skipped = hopeless = stale = start = fragile = unlocated = 0
+    successes = skipped = in_failed_regions = stale = start = fragile = unlocated = 0
     dry_top_ups = 0
     new_by_chunk: list[int] = []
     while True:
@@ -210,7 +210,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
             fresh = [g for g in part if not kept_grasps.covers(g)]
             skipped += len(part) - len(fresh)
             hopeful = [g for g in fresh if not failed_regions.hopeless(g)]
-            hopeless += len(fresh) - len(hopeful)
+            in_failed_regions += len(fresh) - len(hopeful)
             batch = [found for g in hopeful if (found := locate(g)) is not None]
             unlocated += len(hopeful) - len(batch)
             out = run_trials(state, [p for _, p in batch], physics=physics, gripper=gripper,
@@ -272,7 +272,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         "located": len(located),
         "pass1_tried": len(results),
         "pass1_skipped_duplicates": skipped,
-        "pass1_skipped_failed_regions": hopeless,
+        "pass1_skipped_failed_regions": in_failed_regions,
         "pass1_without_pose": unlocated,
         "pass1_outcomes": dict(sorted(reasons.items())),
         "pass1_successes": successes,

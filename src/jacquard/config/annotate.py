@@ -130,7 +130,7 @@ class AnnotationConfig(BaseModel):
         "(docs/trial.md; 0, the default: top up to min_positions or the cap)")
     skip_failed_regions: int = Field(
         3, ge=0, description="pass 1 does not simulate a candidate near which at least this many trials of "
-        "earlier chunks failed and none succeeded (near: failed_region; 0: off; docs/speed.md)")
+        "earlier chunks failed and none succeeded (near: failed_region; 0: off; docs/trial.md)")
     failed_region: DedupConfig = Field(
         default_factory=lambda: DedupConfig(position_px=10.0, angle_deg=10.0, opening_px=15.0),
         description="how near an earlier trial counts for skip_failed_regions (px at 1024, scaled with "
