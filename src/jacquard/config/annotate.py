@@ -96,10 +96,11 @@ class DedupConfig(BaseModel):
 
 
 # Robust labels (Dex-Net's idea): a grasp is a label only if it also succeeds a gripper's near-miss
-# away: 2.1 px (1.7 mm at the Jacquard camera) off diagonally, turned 4°, opened 5% more or less, each
-# way (docs/trial.md measures what they cost and buy).
+# away: 2.1 px (1.7 mm at the Jacquard camera) off diagonally, turned 6°, opened 5% more or less, each
+# way (docs/trial.md measures what they cost and buy; 4° left the new real meshes' detector-scale
+# near-misses under 90%).
 ROBUST_MOVES: tuple[tuple[float, float, float, float], ...] = (
-    (1.5, 1.5, 4.0, 1.05), (-1.5, -1.5, -4.0, 0.95))
+    (1.5, 1.5, 6.0, 1.05), (-1.5, -1.5, -6.0, 0.95))
 
 
 class AnnotationConfig(BaseModel):
