@@ -100,6 +100,22 @@ def test_graspable_width_is_the_thin_part() -> None:
     assert graspable_width(trimesh.util.concatenate([disc, handle])) == pytest.approx(0.05, rel=0.05)
 
 
+def test_a_wall_is_gripped_only_where_fingers_reach_both_its_sides() -> None:
+    # An open tube: fingers come down inside and outside it, so its 2 cm wall is what they span.
+    tube = trimesh.creation.annulus(r_min=0.48, r_max=0.5, height=0.4, sections=64)
+    assert graspable_width(tube) == pytest.approx(0.02, rel=0.05)
+    # The same wall closed into a can (a shell around a sealed void): the void cannot be reached, so
+    # a gripper spans the whole can.
+    cavity = trimesh.creation.cylinder(radius=0.48, height=0.36, sections=64)
+    cavity.invert()
+    can = trimesh.util.concatenate([trimesh.creation.cylinder(radius=0.5, height=0.4, sections=64), cavity])
+    assert graspable_width(can) == pytest.approx(1.0, rel=0.02)
+    # Two overlapping boxes: the face of one inside the other is crossed, not gripped.
+    left, right = trimesh.creation.box((0.6, 1.0, 0.2)), trimesh.creation.box((0.6, 1.0, 0.2))
+    right.apply_translation((0.5, 0.0, 0.0))
+    assert graspable_width(trimesh.util.concatenate([left, right])) == pytest.approx(1.0, rel=1e-3)
+
+
 def test_prepared_object_records_its_size_draw(tmp_path: Path) -> None:
     path = tmp_path / "cube.stl"
     trimesh.creation.box((1.0, 1.0, 1.0)).export(path)

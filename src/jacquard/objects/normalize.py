@@ -32,6 +32,7 @@ MIN_MASS_KG = 1e-3
 GRASPABLE_QUANTILE = 0.05  # the thinnest 5% of the surface (by area) is where a gripper may close
 THICKNESS_SAMPLES = 2000
 SIDEWAYS_COS = 0.5  # surfaces within 60° of the thinnest axis face up or down at rest
+FINGER_GAP = 1e-3  # a finger beside a surface, as a share of the longest side
 _GRID_CELLS = 250_000
 _MIN_CELLS_PER_AXIS = 12
 
@@ -180,7 +181,10 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
     cavity), which is what a parallel gripper must span there. Grasps are seen from above, so they
     close roughly horizontally, and an object comes to rest on its flattest side: surfaces facing
     along the object's thinnest principal axis (within 60°) are left out, since a cereal box lying
-    flat cannot be grasped across its thickness. A low quantile by area, not the minimum, so that a
+    flat cannot be grasped across its thickness. A span counts only where a finger can stand on both
+    its sides, coming down that axis from one way or the other (:func:`open_along`): a closed can's
+    shell or the face between two overlapping pieces is crossed, not gripped, so the ray goes on to
+    the next surface with open space beyond it. A low quantile by area, not the minimum, so that a
     sliver or a sharp edge does not make a big object look graspable. Deterministic (fixed sample
     seed); in the mesh's units.
     """
@@ -193,17 +197,32 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
         points, normals = points[sideways], normals[sideways]
     scale = float(np.ptp(mesh.vertices, axis=0).max())
     eps = 1e-4 * scale
+    beside = FINGER_GAP * scale  # where a finger touching the surface stands
     hits = np.full(len(points), np.inf)
     for sign in (-1.0, 1.0):
         directions = sign * normals
+        starts_open = open_along(mesh, points - directions * beside, thinnest)
         origins = points + directions * eps
-        where, ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=False)
-        if len(ray):
-            distance = np.linalg.norm(where - origins[ray], axis=1) + eps
-            np.minimum.at(hits, ray, distance)
+        where, ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
+        distance = np.einsum("ij,ij->i", where - origins[ray], directions[ray]) + eps
+        spans = starts_open[ray] & (distance > eps)
+        where, ray, distance = where[spans], ray[spans], distance[spans]
+        ends_open = open_along(mesh, where + directions[ray] * beside, thinnest)
+        np.minimum.at(hits, ray[ends_open], distance[ends_open])
     if not np.isfinite(hits).any():  # nothing opposite anywhere: a sheet; as wide as it is long
         return scale
     return float(np.quantile(np.where(np.isfinite(hits), hits, scale), quantile))
+
+
+def open_along(mesh: trimesh.Trimesh, places: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Whether a finger can reach each place along ``axis`` from one way or the other: a ray from
+    it meets no surface (inside the solid or in a closed cavity, both ways are blocked)."""
+    reachable = np.zeros(len(places), dtype=bool)
+    if not len(places):
+        return reachable
+    for sign in (-1.0, 1.0):
+        reachable |= ~mesh.ray.intersects_any(places, np.tile(sign * axis, (len(places), 1)))
+    return reachable
 
 
 def mass_from_size(
