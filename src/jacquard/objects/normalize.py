@@ -201,12 +201,12 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
     hits = np.full(len(points), np.inf)
     for sign in (-1.0, 1.0):
         directions = sign * normals
-        starts_open = open_along(mesh, points - directions * beside, thinnest)
-        origins = points + directions * eps
-        where, ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
-        distance = np.einsum("ij,ij->i", where - origins[ray], directions[ray]) + eps
-        spans = starts_open[ray] & (distance > eps)
-        where, ray, distance = where[spans], ray[spans], distance[spans]
+        starts = np.flatnonzero(open_along(mesh, points - directions * beside, thinnest))
+        origins = points[starts] + directions[starts] * eps  # rays only where a finger can start
+        where, ray, _ = mesh.ray.intersects_location(origins, directions[starts], multiple_hits=True)
+        distance = np.einsum("ij,ij->i", where - origins[ray], directions[starts][ray]) + eps
+        spans = distance > eps
+        where, ray, distance = where[spans], starts[ray[spans]], distance[spans]
         ends_open = open_along(mesh, where + directions[ray] * beside, thinnest)
         np.minimum.at(hits, ray[ends_open], distance[ends_open])
     if not np.isfinite(hits).any():  # nothing opposite anywhere: a sheet; as wide as it is long
