@@ -15,7 +15,9 @@ copy per set, and judged by SGT in its own scene (``jacquard.sgt.judge.judge_gra
 * ``detector``: a good detector's near-miss, centre in a 4-px disc (about 3 mm), angle ±8°, opening
   × U(0.85, 1.15), kept only where it still passes the rectangle metric against its label;
 * ``random, mask`` / ``random, image``: random rectangles (``sample_uniform``) on the object or
-  anywhere, SGT's floor.
+  anywhere, SGT's floor; also by the object's longest side (below 12 cm, 12–25 cm, above) and
+  weighted to real Jacquard's mix of sizes, since a 10 cm opening lifts a 10 cm object at almost
+  any angle.
 
 Pixel distances are at 1024 px and scale with the image. For each set: success and outcomes by
 reason; for rejections, where (stage: ``start``, ``approach``, ``grasp pose``) and what touches
@@ -47,12 +49,39 @@ from jacquard.sgt.judge import LoadedScene, judge_grasps, load_scene
 from jacquard.sim.gripper import snap_jaw
 from jacquard.sim.trial import simulator_for
 from jacquard.visualize import colorize, draw_grasps, label
+from jacquard.yields import REAL_JACQUARD
 from real_meshes import set_of
 
 SETS = ("unmoved", "centre 1px", "centre 2px", "centre 4px", "angle 3deg", "angle 8deg",
         "opening 3%", "opening 15%", "1px/3deg/3%", "detector", "random, mask", "random, image")
 TARGETS = {"unmoved": 0.995, "1px/3deg/3%": 0.97, "centre 2px": 0.95, "detector": 0.90}
 CEILINGS = {"random, mask": 0.25, "random, image": 0.01}
+
+# Random rectangles on the mask succeed more often on small objects (a 10 cm opening over a 10 cm
+# object lifts it at most angles, on a real gripper too), so the floor is also reported by the
+# object's longest side, and weighted to real Jacquard's sizes (its 10 sample objects' long sides
+# in their masks: 3 below 12 cm, 2 from 12 to 25 cm, 5 above; ours are the 3-D longest side, which
+# a lying object shows whole).
+SIZE_BANDS_CM = ((0.0, 12.0), (12.0, 25.0), (25.0, float("inf")))
+BAND_NAMES = ("< 12 cm", "12-25 cm", ">= 25 cm")
+
+
+def size_band(longest_side_m: float) -> str:
+    """The name of the band the object's longest side falls in."""
+    cm = 100 * longest_side_m
+    return next(name for (lo, hi), name in zip(SIZE_BANDS_CM, BAND_NAMES, strict=True) if lo <= cm < hi)
+
+
+REAL_BAND_SHARES = {name: float(np.mean([size_band(cm / 100) == name
+                                         for cm in REAL_JACQUARD["object_long_side_cm"]]))
+                    for name in BAND_NAMES}
+
+
+def size_matched_rate(by_band: dict[str, Tally]) -> float:
+    """The success rate at real Jacquard's size mix: each band's rate weighted by its share of real
+    objects (NaN where a band has no trial)."""
+    return float(sum(share * (by_band[name].rate() if name in by_band else float("nan"))
+                     for name, share in REAL_BAND_SHARES.items()))
 
 
 def moved(g: Grasp, which: str, rng: np.random.Generator, scale: float) -> Grasp:
@@ -204,6 +233,9 @@ def main() -> None:
     # everything was tuned on; new: the ones added after), reported apart.
     mesh_sets = set_of()
     by_set: dict[str, dict[str, Tally]] = {}
+    random_sets = [w for w in sets if w.startswith("random")]
+    by_band: dict[str, dict[str, Tally]] = {w: {} for w in random_sets}
+    band_objects: dict[str, set[str]] = {}
     rng = np.random.default_rng(args.seed)
     scenes = [s for s in dataset.scenes() if s.grasps]
     if args.scenes:
@@ -226,6 +258,10 @@ def main() -> None:
                                                                       labels_total]), one)
             for t in [tallies[which]] + ([part[which]] if part else []):
                 t.add(one)
+            if which in by_band:
+                band = size_band(float(loaded.obj.extents.max()))
+                by_band[which].setdefault(band, Tally()).add(one)
+                band_objects.setdefault(band, set()).add(scene.name.split("_", 1)[1])
     seconds = time.perf_counter() - t0
     print(f"\n{data}: {len(scenes)} labelled scenes, {labels_total} labels, trial definition "
           f"{dict(trial_defs)}, {seconds:.0f} s")
@@ -234,6 +270,7 @@ def main() -> None:
         n = sum(1 for s in scenes if mesh_sets.get(s.name.split("_", 1)[1]) == group)
         print(f"\nreal-mesh set {group!r} only ({n} scenes):")
         report(part, where=False)
+    report_bands(by_band, band_objects)
     if args.pictures:
         pictures(dataset, tallies, args.pictures)
         print(f"pictures: {args.pictures}")
@@ -242,7 +279,23 @@ def main() -> None:
         figures = {g: {w: {"trials": t.trials, "successes": t.successes, "rate": t.rate(),
                            "reasons": dict(t.reasons), "where": dict(t.where)} for w, t in ts.items()}
                    for g, ts in out.items()}
+        figures["size bands"] = {w: {"size-matched rate": size_matched_rate(bands),
+                                     **{b: {"trials": t.trials, "rate": t.rate()} for b, t in bands.items()}}
+                                 for w, bands in by_band.items()}
         args.json.write_text(json.dumps(figures, indent=1))
+
+
+def report_bands(by_band: dict[str, dict[str, Tally]], band_objects: dict[str, set[str]]) -> None:
+    """The random sets by object size, and at real Jacquard's size mix."""
+    if not any(by_band.values()):
+        return
+    print("\nrandom rectangles by the object's longest side (objects; trials; success):")
+    shares = "/".join(f"{v:.0%}" for v in REAL_BAND_SHARES.values())
+    for which, bands in by_band.items():
+        cells = [f"{b}: {len(band_objects.get(b, ()))} obj, {bands[b].trials}, {bands[b].rate():.2%}"
+                 for b in BAND_NAMES if b in bands]
+        print(f"  {which:14s} " + "; ".join(cells)
+              + f"; at real Jacquard's sizes ({shares}): {size_matched_rate(bands):.2%}")
 
 
 def report(tallies: dict[str, Tally], where: bool = True) -> None:
