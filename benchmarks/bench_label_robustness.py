@@ -252,6 +252,8 @@ def main() -> None:
         pick = rng.permutation(len(grasps))[: args.labels_per_scene]
         labels = [grasps[i] for i in sorted(pick)]
         labels_total += len(labels)
+        band = size_band(float(loaded.obj.extents.max()))
+        band_objects.setdefault(band, set()).add(scene.name.split("_", 1)[1])
         for which in sets:
             one = Tally()
             judge_set(loaded, labels, which, np.random.default_rng([args.seed, zlib.crc32(which.encode()),
@@ -259,9 +261,7 @@ def main() -> None:
             for t in [tallies[which]] + ([part[which]] if part else []):
                 t.add(one)
             if which in by_band:
-                band = size_band(float(loaded.obj.extents.max()))
                 by_band[which].setdefault(band, Tally()).add(one)
-                band_objects.setdefault(band, set()).add(scene.name.split("_", 1)[1])
     seconds = time.perf_counter() - t0
     print(f"\n{data}: {len(scenes)} labelled scenes, {labels_total} labels, trial definition "
           f"{dict(trial_defs)}, {seconds:.0f} s")

@@ -202,13 +202,14 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
     for sign in (-1.0, 1.0):
         directions = sign * normals
         starts = np.flatnonzero(open_along(mesh, points - directions * beside, thinnest))
-        origins = points[starts] + directions[starts] * eps  # rays only where a finger can start
-        where, ray, _ = mesh.ray.intersects_location(origins, directions[starts], multiple_hits=True)
-        distance = np.einsum("ij,ij->i", where - origins[ray], directions[starts][ray]) + eps
+        ahead = directions[starts]
+        origins = points[starts] + ahead * eps  # rays only where a finger can start
+        where, ray, _ = mesh.ray.intersects_location(origins, ahead, multiple_hits=True)
+        distance = np.einsum("ij,ij->i", where - origins[ray], ahead[ray]) + eps
         spans = distance > eps
-        where, ray, distance = where[spans], starts[ray[spans]], distance[spans]
-        ends_open = open_along(mesh, where + directions[ray] * beside, thinnest)
-        np.minimum.at(hits, ray[ends_open], distance[ends_open])
+        where, point, distance = where[spans], starts[ray[spans]], distance[spans]  # point: index into points
+        ends_open = open_along(mesh, where + directions[point] * beside, thinnest)
+        np.minimum.at(hits, point[ends_open], distance[ends_open])
     if not np.isfinite(hits).any():  # nothing opposite anywhere: a sheet; as wide as it is long
         return scale
     return float(np.quantile(np.where(np.isfinite(hits), hits, scale), quantile))
