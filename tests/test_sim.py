@@ -20,7 +20,7 @@ from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
 from jacquard.sim.model import ModelError, build_model
 from jacquard.sim.script import Outcome, Schedule
-from jacquard.sim.settle import ObjectPose, SettleError, settle
+from jacquard.sim.settle import ObjectPose, SettleError, hull_heights, poses_qpos, settle, settle_objects
 from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
 from tests.sim_shapes import box, cylinder, l_shape
 
@@ -130,6 +130,35 @@ def test_settling_is_seeded():
     a, b, c = settle(obj, 7), settle(obj, 7), settle(obj, 8)
     assert np.array_equal(a.pose.qpos, b.pose.qpos)
     assert not np.array_equal(a.drop.qpos, c.drop.qpos)
+
+
+PILE = (box(0.06, 0.04, 0.03), cylinder(0.03, 0.1), l_shape(), box(0.1, 0.05, 0.02))
+
+
+def test_objects_dropped_one_after_another_rest_together_on_the_table():
+    res = settle_objects(PILE, [1, 2, 3, 4], xy_radius=0.06).require()
+    assert len(res.poses) == len(res.stages) == len(PILE)
+    for i, (obj, pose, drop) in enumerate(zip(PILE, res.poses, res.drops, strict=True)):
+        low, _ = hull_heights(obj, pose)
+        assert -1e-3 < low and pose.position[2] < drop.position[2]  # fell, none under the table
+        if i:  # dropped above the pile already down
+            below = max(hull_heights(o, p)[1] for o, p in zip(PILE[:i], res.poses[:i], strict=True))
+            assert hull_heights(obj, drop)[0] > below
+    # At rest as a whole: left alone in the trial physics, nothing moves.
+    model = build_model(PILE, PhysicsConfig())
+    data = mujoco.MjData(model)
+    data.qpos[:] = poses_qpos(res.poses)
+    for _ in range(500):
+        mujoco.mj_step(model, data)
+    assert np.abs(data.qpos - poses_qpos(res.poses)).max() < 2e-3
+
+
+def test_a_pile_is_seeded_and_one_object_settles_as_ever():
+    a, b = settle_objects(PILE, [1, 2, 3, 4]), settle_objects(PILE, [1, 2, 3, 4])
+    assert np.array_equal(poses_qpos(a.poses), poses_qpos(b.poses)) and a.to_dict() == b.to_dict()
+    assert not np.array_equal(poses_qpos(a.poses), poses_qpos(settle_objects(PILE, [1, 2, 3, 5]).poses))
+    (one,) = settle_objects(PILE[:1], [7]).poses
+    assert np.array_equal(one.qpos, settle(PILE[0], 7).pose.qpos)
 
 
 def test_tilted_rod_ends_lying_down():

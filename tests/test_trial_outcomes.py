@@ -10,7 +10,7 @@ scenarios must cover the whole ``Outcome`` enum: a new reason without a scenario
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
@@ -19,6 +19,7 @@ from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.script import Outcome, Schedule
+from jacquard.sim.settle import ObjectPose
 from jacquard.sim.trial import GraspSimulator, SceneState, TrialResult, run_trials
 from tests.sim_shapes import bench, box, on_plane, ring
 
@@ -32,17 +33,24 @@ V1 = TrialConfig(approach_axis="surface_normal", grasp_height="centre_pixel", gu
 
 @dataclass(frozen=True)
 class Setup:
-    """One trial: an object resting unrotated on the plane, a grasp and the settings that differ."""
+    """One trial: an object resting unrotated on the plane, a grasp and the settings that differ;
+    ``neighbours``, other objects of the scene at their poses."""
 
     obj: PreparedObject
     grasp: GraspPose
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
+    neighbours: tuple[tuple[PreparedObject, ObjectPose], ...] = ()
+
+    @property
+    def scene(self) -> SceneState:
+        return SceneState([self.obj, *(o for o, _ in self.neighbours)],
+                          [on_plane(self.obj), *(p for _, p in self.neighbours)])
 
     def run(self) -> tuple[TrialResult, TrialResult]:
         """The trial through the step loop and through ``mujoco.rollout``."""
-        scene = SceneState(self.obj, on_plane(self.obj))
+        scene = self.scene
         kw = {"physics": self.physics, "gripper": self.gripper, "trial": self.trial}
         (loop,) = run_trials(scene, [self.grasp], batched=False, **kw)
         (batch,) = run_trials(scene, [self.grasp], batched=True, **kw)
@@ -65,6 +73,17 @@ def cube_from_above(offset=(0.0, 0.0), opening=CUBE, density=500.0, **settings) 
     centre = np.array([offset[0], offset[1], CUBE])
     grasp = GraspPose(centre, DOWN, (1.0, 0.0, 0.0), opening, 0.02)
     return Setup(box(CUBE, CUBE, CUBE, density=density), grasp, **settings)
+
+
+def cube_pair_from_above(gap: float, opening: float) -> Setup:
+    """Two 4 cm cubes side by side along x, ``gap`` apart, grasped from above at the first one's
+    centre (closing along x)."""
+    side = 0.04
+    cube = box(side, side, side)
+    neighbour = ObjectPose([side + gap, 0.0, side / 2], [1.0, 0.0, 0.0, 0.0])
+    grasp = GraspPose([(side + gap) / 2 if opening > side else 0.0, 0.0, side], DOWN, (1.0, 0.0, 0.0),
+                      opening, 0.02)
+    return Setup(cube, grasp, neighbours=((box(side, side, side), neighbour),))
 
 
 def bench_seat_from_the_side(grasp_depth: float = 0.02, **settings) -> Setup:
@@ -105,6 +124,15 @@ WEAK = GripperConfig(grip_force=2.0)  # 2 N per finger: 4 N of friction on rubbe
 JERKY = TrialConfig(move_time=0.05)  # the 20 cm move in 50 ms: ~500 m/s² peak, against 3 m/s² by default
 
 SCENARIOS = [
+    Scenario(
+        # Pinched across both cubes (1 mm apart, 8.1 cm between the outer faces), the jaws squeeze
+        # them together and lift the pair; closing on the first cube alone lifts only that one.
+        "two_cubes_pinched_together",
+        Outcome.DOUBLE_PICK,
+        lambda: cube_pair_from_above(gap=0.001, opening=0.081),
+        lambda: cube_pair_from_above(gap=0.03, opening=0.04),
+        Outcome.SUCCESS,
+    ),
     Scenario(
         "cube_across_the_top",
         Outcome.SUCCESS,
@@ -207,6 +235,8 @@ def _phase_checks(res: TrialResult, setup: Setup) -> None:
         assert sch.lift_start < res.steps <= sch.hold_end and res.lift < trial.min_lift
     elif res.reason is Outcome.DROPPED:
         assert sch.lift_start < res.steps <= sch.hold_end
+    elif res.reason is Outcome.DOUBLE_PICK:
+        assert res.steps == sch.hold_end and res.lift >= trial.min_lift and res.lifted is not None
     elif res.reason is Outcome.SLIPPED:
         assert res.steps == sch.hold_end and res.lift >= trial.min_lift
     elif res.reason is Outcome.NOT_RELEASED:
@@ -244,6 +274,20 @@ def _com_shift(setup: Setup, step: int) -> np.ndarray:
 
     sim.run(scene, setup.grasp, callback=record)
     return seen[step]
+
+
+def test_a_trial_in_a_scene_of_several_objects_names_the_one_it_lifted():
+    pair = cube_pair_from_above(gap=0.03, opening=0.04)
+    on_first = _check(pair, Outcome.SUCCESS)
+    neighbour = pair.neighbours[0][1].position
+    on_second = replace(pair, grasp=replace(pair.grasp, center=pair.grasp.center + [neighbour[0], 0.0, 0.0]))
+    assert (on_first.lifted, _check(on_second, Outcome.SUCCESS).lifted) == (0, 1)
+    assert on_first.to_dict()["lifted"] == 0
+    alone = _check(cube_from_above(), Outcome.SUCCESS)
+    assert alone.lifted is None and "lifted" not in alone.to_dict()  # one object: as ever
+    missed = _check(replace(pair, grasp=replace(pair.grasp, center=pair.grasp.center + [0.0, 0.5, 0.0])),
+                    Outcome.REJECTED_EMPTY)
+    assert missed.lifted is None
 
 
 def test_slipped_bench_is_held_high_but_off_the_carried_position():

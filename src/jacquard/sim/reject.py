@@ -46,7 +46,7 @@ from jacquard.config.sim import TrialConfig
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
 from jacquard.sim.script import Outcome, Plan
-from jacquard.sim.settle import ObjectPose
+from jacquard.sim.settle import ScenePoses, poses_qpos
 
 MIN_SWEEP_STEP = 0.0005  # m: the sweep's shortest step, for a zero collision tolerance
 GUARD_PROBE = 0.0005  # m: the guarded approach's step once it touches something (its stop resolution)
@@ -65,15 +65,16 @@ class Precheck:
         self.geometry = geometry
         self.config = config
 
-    def __call__(self, scene: ObjectPose, plan: Plan) -> Outcome | None:
+    def __call__(self, scene: ScenePoses, plan: Plan) -> Outcome | None:
         """The rejection outcome for this grasp, or None when it may be simulated."""
         return self.admit(scene, plan)[0]
 
-    def admit(self, scene: ObjectPose, plan: Plan) -> tuple[Outcome | None, Plan]:
+    def admit(self, scene: ScenePoses, plan: Plan) -> tuple[Outcome | None, Plan]:
         """The rejection outcome (or None) and the plan the trial runs: for a guarded approach, the
         gripper placed where it stopped on its way in."""
         m, d, lay = self.model, self.data, self.layout
-        d.qpos[:7] = scene.qpos
+        objects = poses_qpos(scene)
+        d.qpos[: len(objects)] = objects
         d.mocap_pos[lay.mocap] = plan.mocap_pos
         d.mocap_quat[lay.mocap] = plan.mocap_quat
         d.qpos[lay.palm_qpos : lay.palm_qpos + 3] = 0.0
@@ -101,7 +102,7 @@ class Precheck:
         mujoco.mj_kinematics(m, d)
         return (Outcome.REJECTED_COLLISION if self._collides() else None), plan
 
-    def explain(self, scene: ObjectPose, plan: Plan) -> dict[str, object]:
+    def explain(self, scene: ScenePoses, plan: Plan) -> dict[str, object]:
         """Why this grasp is rejected, for diagnostics (``benchmarks/bench_label_robustness.py``):
         ``outcome``, the ``stage`` (``start``, ``approach`` or ``grasp pose``), the deepest pair there
         (``gripper``: finger or palm; ``other``: object or plane) and its ``penetration`` (m)."""

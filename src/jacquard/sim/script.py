@@ -20,11 +20,15 @@ Motions follow a smoothstep profile (zero velocity at both ends) so that the obj
 The script is open loop in time, so the controls of a batch are computed ahead of time; only the
 early stop reads the state, at checkpoints every ``check_every`` steps from the start of the lift.
 
-Outcome, decided on the object's centre of mass, always relative to its settled pose:
+Outcome, decided on the object's centre of mass, always relative to its settled pose. In a scene of
+several objects, the object judged is the one that rose most with the gripper at each checkpoint
+(the *carried* one); the others may be pushed or moved:
 
 * ``not_lifted`` / ``dropped``: during lift, move or hold the object's rise lagged the palm's by more
   than ``drop_lag`` (early stop), or at the end of hold it had risen less than ``min_lift``;
   ``dropped`` if it had been lifted ``min_lift`` at some checkpoint, else ``not_lifted``;
+* ``double_pick``: at the end of hold more than one object had risen ``min_lift`` (a scene of
+  several objects: the grasp took two at once);
 * ``slipped``: lifted, but at the end of hold its horizontal displacement differs from the move vector
   by more than ``carry_tolerance`` (it swung or slid in the fingers);
 * ``not_released``: within ``release_time`` of the jaws opening it never fell ``release_fall``;
@@ -37,6 +41,7 @@ Outcome, decided on the object's centre of mass, always relative to its settled 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
@@ -47,7 +52,7 @@ from jacquard.config.sim import TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.sim.gripper import GripperGeometry
 from jacquard.sim.model import Layout
-from jacquard.sim.settle import ObjectPose
+from jacquard.sim.settle import ScenePoses, as_poses, poses_qpos
 
 
 class Outcome(StrEnum):
@@ -61,6 +66,7 @@ class Outcome(StrEnum):
     SLIPPED = "slipped"
     NOT_RELEASED = "not_released"
     MISSED_TARGET = "missed_target"
+    DOUBLE_PICK = "double_pick"
 
     @property
     def rejected(self) -> bool:
@@ -158,11 +164,14 @@ class Plan:
 class TrialScript:
     """Plans trials and judges them, for one gripper geometry and trial config."""
 
-    def __init__(self, geometry: GripperGeometry, config: TrialConfig, dt: float, com: np.ndarray) -> None:
+    def __init__(self, geometry: GripperGeometry, config: TrialConfig, dt: float,
+                 com: np.ndarray | Sequence[np.ndarray]) -> None:
+        """``com``: the object's centre of mass in its own frame, or one per object of the scene."""
         self.geometry = geometry
         self.config = config
         self.schedule = Schedule.of(config, dt)
-        self.com = np.asarray(com, dtype=float)
+        self.coms = np.atleast_2d(np.asarray(com, dtype=float))
+        self.com = self.coms[0]
         c = config
         self.move_vector = np.array([c.move_direction[0], c.move_direction[1], 0.0]) * c.move_distance
 
@@ -206,39 +215,48 @@ class TrialScript:
         out[:, :, 8:12] = np.stack([p.mocap_quat for p in plans])[:, None, :]
         return out
 
-    def initial_qpos(self, scene: ObjectPose, plan: Plan, layout: Layout, nq: int) -> np.ndarray:
-        """Object at its settled pose, palm at the pre-grasp offset (at the grasp pose for a kinematic
-        approach), fingers open."""
+    def initial_qpos(self, scene: ScenePoses, plan: Plan, layout: Layout, nq: int) -> np.ndarray:
+        """Objects at their settled poses, palm at the pre-grasp offset (at the grasp pose for a
+        kinematic approach), fingers open."""
         q = np.zeros(nq)
-        q[:7] = scene.qpos
+        objects = poses_qpos(scene)
+        q[: len(objects)] = objects
         if not self.config.kinematic_approach:
             q[layout.palm_qpos + 2] = -self.config.approach_distance
         q[layout.finger_qpos : layout.finger_qpos + 2] = plan.half_opening
         return q
 
     # --- judging ---------------------------------------------------------------------------------
-    def monitor(self, scene: ObjectPose, plan: Plan, layout: Layout) -> Monitor:
+    def monitor(self, scene: ScenePoses, plan: Plan, layout: Layout) -> Monitor:
         return Monitor(self, scene, plan, layout.palm_qpos)
 
-    def com_world(self, qpos: np.ndarray) -> np.ndarray:
+    def com_world(self, qpos: np.ndarray, index: int = 0) -> np.ndarray:
+        """Object ``index``'s centre of mass in the world, from the model's ``qpos``."""
+        q = qpos[7 * index : 7 * index + 7]
         r = np.empty(9)
-        mujoco.mju_quat2Mat(r, qpos[3:7])
-        return qpos[:3] + r.reshape(3, 3) @ self.com
+        mujoco.mju_quat2Mat(r, q[3:7])
+        return q[:3] + r.reshape(3, 3) @ self.coms[index]
 
 
 class Monitor:
-    """Follows one trial through its checkpoints; ``observe`` returns the outcome once decided."""
+    """Follows one trial through its checkpoints; ``observe`` returns the outcome once decided.
 
-    def __init__(self, script: TrialScript, scene: ObjectPose, plan: Plan, palm_qpos: int) -> None:
+    ``carried`` is the index of the object judged: the one that rose most at the last checkpoint
+    up to the end of hold (always 0 in a one-object scene).
+    """
+
+    def __init__(self, script: TrialScript, scene: ScenePoses, plan: Plan, palm_qpos: int) -> None:
         self.script = script
         self.plan = plan
         self.palm_qpos = palm_qpos
-        self.settled = script.com_world(scene.qpos)
-        self.ref_obj_z = 0.0
+        qpos = poses_qpos(scene)
+        self.settled = [script.com_world(qpos, i) for i in range(len(as_poses(scene)))]
+        self.ref_obj_z = [0.0] * len(self.settled)
         self.ref_palm_z = 0.0
         self.max_rise = -np.inf
         self.rise = 0.0
         self.release_z = 0.0
+        self.carried = 0
 
     def _palm_z(self, qpos: np.ndarray) -> float:
         return float(
@@ -248,26 +266,32 @@ class Monitor:
     def observe(self, step: int, qpos: np.ndarray) -> Outcome | None:
         """The outcome if the trial is decided after ``step`` steps, else None (keep going)."""
         sch, cfg = self.script.schedule, self.script.config
-        com = self.script.com_world(qpos)
-        rise = float(com[2] - self.settled[2])
+        coms = [self.script.com_world(qpos, i) for i in range(len(self.settled))]
+        rises = [float(c[2] - s[2]) for c, s in zip(coms, self.settled, strict=True)]
         if step == sch.lift_start:
-            self.ref_obj_z, self.ref_palm_z = float(com[2]), self._palm_z(qpos)
+            self.ref_obj_z, self.ref_palm_z = [float(c[2]) for c in coms], self._palm_z(qpos)
             return None
+        if step <= sch.hold_end:
+            self.carried = int(np.argmax(rises))
+        i = self.carried
+        com, rise, settled = coms[i], rises[i], self.settled[i]
         if step <= sch.hold_end:
             self.rise = rise
             self.max_rise = max(self.max_rise, rise)
-            lag = (self._palm_z(qpos) - self.ref_palm_z) - (float(com[2]) - self.ref_obj_z)
+            lag = (self._palm_z(qpos) - self.ref_palm_z) - (float(com[2]) - self.ref_obj_z[i])
             if lag > cfg.drop_lag or (step == sch.hold_end and rise < cfg.min_lift):
                 return Outcome.DROPPED if self.max_rise >= cfg.min_lift else Outcome.NOT_LIFTED
             if step == sch.hold_end:
-                carried = com[:2] - self.settled[:2] - self.script.move_vector[:2]
+                if sum(r >= cfg.min_lift for r in rises) > 1:
+                    return Outcome.DOUBLE_PICK
+                carried = com[:2] - settled[:2] - self.script.move_vector[:2]
                 if float(np.hypot(*carried)) > cfg.carry_tolerance:
                     return Outcome.SLIPPED
                 self.release_z = float(com[2])
             return None
         if self.release_z - float(com[2]) < cfg.release_fall:
             return Outcome.NOT_RELEASED if step == sch.total else None
-        target = self.settled[:2] + self.script.move_vector[:2]
+        target = settled[:2] + self.script.move_vector[:2]
         if float(np.hypot(*(com[:2] - target))) > cfg.target_radius:
             return Outcome.MISSED_TARGET
         return Outcome.SUCCESS

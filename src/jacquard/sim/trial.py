@@ -1,6 +1,7 @@
 """Running grasp trials: one model per (object, jaw size), reset by state, batched with rollout.
 
-The script and the outcome rules are in ``sim.script``, the kinematic rejection in ``sim.reject``,
+A scene may hold several objects (clutter): the model has them all, a trial may move any of them,
+and its result names the object it lifted. The script and the outcome rules are in ``sim.script``, the kinematic rejection in ``sim.reject``,
 the gripper in ``sim.gripper``. This module executes them, in two interchangeable ways that give
 bit-identical results:
 
@@ -11,7 +12,7 @@ bit-identical results:
   checkpoint leave the batch.
 
 Why they agree bit for bit: each trial starts from a full physics state set with ``mj_setState``
-(object at its settled pose, at rest, time 0), the controls are a pure function of the step index,
+(objects at their settled poses, at rest, time 0), the controls are a pure function of the step index,
 and the solver warm start (the one piece of data a step reads besides the state) is zeroed at the
 start and at every checkpoint, where a rollout chunk starts cold. So a trial depends only on its
 inputs — which is also what makes results identical across runs, processes and thread counts.
@@ -32,10 +33,10 @@ from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
-from jacquard.sim.model import Layout, build_model
+from jacquard.sim.model import Layout, as_objects, build_model
 from jacquard.sim.reject import Precheck
 from jacquard.sim.script import Monitor, Outcome, Plan, TrialScript
-from jacquard.sim.settle import ObjectPose
+from jacquard.sim.settle import ObjectPose, ScenePoses, as_poses
 
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 CONTROL_SPEC = int(
@@ -51,7 +52,9 @@ class TrialResult:
 
     ``lift``: object com rise over its settled height at the end of hold (or at the early stop), m;
     ``steps``: simulated steps (0 when rejected kinematically); ``final_state``: the full physics
-    state (``mjSTATE_FULLPHYSICS``) where the trial stopped, None when rejected.
+    state (``mjSTATE_FULLPHYSICS``) where the trial stopped, None when rejected; ``lifted``: in a
+    scene of several objects, the index of the object the gripper took off the table (risen
+    ``min_lift``), None when it lifted none, and always None in a one-object scene.
     """
 
     success: bool
@@ -59,18 +62,21 @@ class TrialResult:
     lift: float
     steps: int
     final_state: np.ndarray | None = None
+    lifted: int | None = None
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (the final state is left out)."""
-        return {"success": self.success, "reason": self.reason.value, "lift": self.lift, "steps": self.steps}
+        """JSON-ready summary (the final state is left out; ``lifted`` only where it names one)."""
+        out = {"success": self.success, "reason": self.reason.value, "lift": self.lift, "steps": self.steps}
+        return out if self.lifted is None else {**out, "lifted": self.lifted}
 
     def same_as(self, other: TrialResult) -> bool:
         """Equal outcome and bit-identical final state."""
-        if (self.success, self.reason, self.lift, self.steps) != (
+        if (self.success, self.reason, self.lift, self.steps, self.lifted) != (
             other.success,
             other.reason,
             other.lift,
             other.steps,
+            other.lifted,
         ):
             return False
         if self.final_state is None or other.final_state is None:
@@ -78,20 +84,43 @@ class TrialResult:
         return np.array_equal(self.final_state, other.final_state)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class SceneState:
-    """What a trial needs from a scene: the object and the pose it settled in."""
+    """What a trial needs from a scene: its objects and the poses they settled in (one object, or
+    several in the same order)."""
 
-    obj: PreparedObject
-    pose: ObjectPose
+    objects: tuple[PreparedObject, ...]
+    poses: tuple[ObjectPose, ...]
+
+    def __init__(self, objects: PreparedObject | Sequence[PreparedObject], poses: ScenePoses) -> None:
+        objects, poses = as_objects(objects), as_poses(poses)
+        if len(objects) != len(poses) or not objects:
+            raise ValueError(f"a scene needs one pose per object ({len(objects)} objects, {len(poses)} poses)")
+        object.__setattr__(self, "objects", objects)
+        object.__setattr__(self, "poses", poses)
+
+    @property
+    def obj(self) -> PreparedObject:
+        """The object of a one-object scene."""
+        return self._only(self.objects)
+
+    @property
+    def pose(self) -> ObjectPose:
+        """The pose of a one-object scene's object."""
+        return self._only(self.poses)
+
+    def _only(self, items: tuple):
+        if len(items) != 1:
+            raise ValueError(f"the scene has {len(items)} objects, not one")
+        return items[0]
 
 
 class GraspSimulator:
-    """The trial model of one object with one jaw size, reused for every trial on it."""
+    """The trial model of a scene's objects with one jaw size, reused for every trial on them."""
 
     def __init__(
         self,
-        obj: PreparedObject,
+        obj: PreparedObject | Sequence[PreparedObject],
         jaw: float,
         physics: PhysicsConfig | None = None,
         gripper: GripperConfig | None = None,
@@ -101,10 +130,11 @@ class GraspSimulator:
         self.gripper = gripper or GripperConfig()
         self.trial = trial or TrialConfig()
         self.jaw = jaw
-        self.model = build_model(obj, self.physics, self.gripper, jaw)
+        objects = as_objects(obj)
+        self.model = build_model(objects, self.physics, self.gripper, jaw)
         self.layout = Layout.of(self.model)
         self.geometry = GripperGeometry(self.gripper, jaw)
-        self.script = TrialScript(self.geometry, self.trial, self.physics.timestep, obj.com)
+        self.script = TrialScript(self.geometry, self.trial, self.physics.timestep, [o.com for o in objects])
         self.precheck = Precheck(self.model, self.layout, self.geometry, self.trial)
         self.data = mujoco.MjData(self.model)
         self.nstate = mujoco.mj_stateSize(self.model, FULL)
@@ -114,11 +144,11 @@ class GraspSimulator:
     def plan(self, grasp: GraspPose) -> Plan:
         return self.script.plan(grasp)
 
-    def reject(self, scene: ObjectPose, grasp: GraspPose) -> Outcome | None:
+    def reject(self, scene: ScenePoses, grasp: GraspPose) -> Outcome | None:
         """Kinematic pre-check alone (tens of µs): the rejection outcome, or None."""
         return self.precheck(scene, self.plan(grasp))
 
-    def initial_state(self, scene: ObjectPose, plan: Plan) -> np.ndarray:
+    def initial_state(self, scene: ScenePoses, plan: Plan) -> np.ndarray:
         """The full physics state a trial starts from (time 0, at rest)."""
         d = self.data
         mujoco.mj_resetData(self.model, d)
@@ -128,12 +158,15 @@ class GraspSimulator:
         return state
 
     def _result(self, outcome: Outcome, monitor: Monitor, steps: int, state: np.ndarray) -> TrialResult:
-        return TrialResult(outcome is Outcome.SUCCESS, outcome, float(monitor.rise), steps, state.copy())
+        lifted = None
+        if self.layout.objects > 1 and monitor.max_rise >= self.trial.min_lift:
+            lifted = monitor.carried
+        return TrialResult(outcome is Outcome.SUCCESS, outcome, float(monitor.rise), steps, state.copy(), lifted)
 
     # --- one trial, step loop --------------------------------------------------------------------
     def run(
         self,
-        scene: ObjectPose,
+        scene: ScenePoses,
         grasp: GraspPose,
         callback: Callable[[int, mujoco.MjData], None] | None = None,
     ) -> TrialResult:
@@ -176,7 +209,7 @@ class GraspSimulator:
         return self._pools[nthread]
 
     def run_batch(
-        self, scene: ObjectPose, grasps: Sequence[GraspPose], nthread: int = 0
+        self, scene: ScenePoses, grasps: Sequence[GraspPose], nthread: int = 0
     ) -> list[TrialResult]:
         """All trials of one scene; the same results as :meth:`run` on each, in the same order."""
         results: list[TrialResult | None] = [None] * len(grasps)
@@ -194,7 +227,7 @@ class GraspSimulator:
 
     def _rollout(
         self,
-        scene: ObjectPose,
+        scene: ScenePoses,
         plans: list[Plan],
         active: list[int],
         results: list[TrialResult | None],
@@ -241,7 +274,7 @@ _cache: OrderedDict[tuple, GraspSimulator] = OrderedDict()
 
 
 def simulator_for(
-    obj: PreparedObject,
+    obj: PreparedObject | Sequence[PreparedObject],
     jaw: float,
     physics: PhysicsConfig,
     gripper: GripperConfig,
@@ -249,10 +282,8 @@ def simulator_for(
 ) -> GraspSimulator:
     """A cached :class:`GraspSimulator` (model building costs milliseconds; trials reuse it)."""
     key = (
-        obj.hull_hash,
-        float(obj.mass),
-        np.asarray(obj.com, dtype=float).tobytes(),
-        np.asarray(obj.inertia, dtype=float).tobytes(),
+        *((o.hull_hash, float(o.mass), np.asarray(o.com, dtype=float).tobytes(),
+           np.asarray(o.inertia, dtype=float).tobytes()) for o in as_objects(obj)),
         jaw,
         physics.model_dump_json(),
         gripper.model_dump_json(),
@@ -291,12 +322,12 @@ def run_trials(
     for i, p in enumerate(poses):
         by_jaw.setdefault(snap_jaw(jaw if jaw is not None else p.jaw, gripper.jaw_sizes), []).append(i)
     for size, idx in sorted(by_jaw.items()):
-        sim = simulator_for(scene.obj, size, physics, gripper, trial)
+        sim = simulator_for(scene.objects, size, physics, gripper, trial)
         chosen = [poses[i] for i in idx]
         if batched:
-            out = sim.run_batch(scene.pose, chosen, nthread=nthread)
+            out = sim.run_batch(scene.poses, chosen, nthread=nthread)
         else:
-            out = [sim.run(scene.pose, p) for p in chosen]
+            out = [sim.run(scene.poses, p) for p in chosen]
         for i, r in zip(idx, out, strict=True):
             results[i] = r
     return results  # type: ignore[return-value]
