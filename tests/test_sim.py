@@ -140,7 +140,7 @@ def test_objects_dropped_one_after_another_rest_together_on_the_table():
     assert len(res.poses) == len(res.stages) == len(PILE)
     for i, (obj, pose, drop) in enumerate(zip(PILE, res.poses, res.drops, strict=True)):
         low, _ = hull_heights(obj, pose)
-        assert -1e-3 < low and pose.position[2] < drop.position[2]  # fell, none under the table
+        assert low > -1e-3 and pose.position[2] < drop.position[2]  # fell, none under the table
         if i:  # dropped above the pile already down
             below = max(hull_heights(o, p)[1] for o, p in zip(PILE[:i], res.poses[:i], strict=True))
             assert hull_heights(obj, drop)[0] > below

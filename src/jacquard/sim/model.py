@@ -69,7 +69,8 @@ def _object_mjcf(index: int, obj: PreparedObject) -> tuple[str, str]:
         f'    <mesh name="{prefix}hull_{i}" vertex="{mjcf_floats(h.ravel())}"/>' for i, h in enumerate(hulls)
     )
     geoms = "\n".join(
-        f'      <geom name="{prefix}hull_{i}" type="mesh" mesh="{prefix}hull_{i}" mass="0" rgba="0.8 0.6 0.3 1"/>'
+        f'      <geom name="{prefix}hull_{i}" type="mesh" mesh="{prefix}hull_{i}" mass="0" '
+        'rgba="0.8 0.6 0.3 1"/>'
         for i in range(len(hulls))
     )
     inertia = np.asarray(obj.inertia, dtype=float)

@@ -334,7 +334,8 @@ class _Sim:
 
     def poses(self) -> tuple[ObjectPose, ...]:
         q = self.data.qpos
-        return tuple(ObjectPose(q[k : k + 3].copy(), q[k + 3 : k + 7].copy()) for k in range(0, 7 * self.bodies, 7))
+        return tuple(ObjectPose(q[k : k + 3].copy(), q[k + 3 : k + 7].copy())
+                     for k in range(0, 7 * self.bodies, 7))
 
     def take_state(self, other: _Sim) -> None:
         """Continue from ``other``'s object positions and velocities."""
@@ -387,7 +388,8 @@ class _Sim:
                     v[k : k + 6] = 0.0
                     e = 0.0
                 energy[b] = e
-                moved2 = (q[j] - anchor[j]) ** 2 + (q[j + 1] - anchor[j + 1]) ** 2 + (q[j + 2] - anchor[j + 2]) ** 2
+                moved2 = ((q[j] - anchor[j]) ** 2 + (q[j + 1] - anchor[j + 1]) ** 2
+                          + (q[j + 2] - anchor[j + 2]) ** 2)
                 dot = abs(q[j + 3] * anchor[j + 3] + q[j + 4] * anchor[j + 4] + q[j + 5] * anchor[j + 5]
                           + q[j + 6] * anchor[j + 6])
                 near = near and moved2 <= reach2 and dot >= cos_half

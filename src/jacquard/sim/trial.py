@@ -1,9 +1,9 @@
-"""Running grasp trials: one model per (object, jaw size), reset by state, batched with rollout.
+"""Running grasp trials: one model per (scene objects, jaw size), reset by state, batched with rollout.
 
 A scene may hold several objects (clutter): the model has them all, a trial may move any of them,
-and its result names the object it lifted. The script and the outcome rules are in ``sim.script``, the kinematic rejection in ``sim.reject``,
-the gripper in ``sim.gripper``. This module executes them, in two interchangeable ways that give
-bit-identical results:
+and its result names the object it lifted. The script and the outcome rules are in ``sim.script``,
+the kinematic rejection in ``sim.reject``, the gripper in ``sim.gripper``. This module executes
+them, in two interchangeable ways that give bit-identical results:
 
 * :meth:`GraspSimulator.run`: a plain ``mj_step`` loop, one trial at a time (with an optional
   per-step callback, e.g. to measure finger penetration);
@@ -95,7 +95,8 @@ class SceneState:
     def __init__(self, objects: PreparedObject | Sequence[PreparedObject], poses: ScenePoses) -> None:
         objects, poses = as_objects(objects), as_poses(poses)
         if len(objects) != len(poses) or not objects:
-            raise ValueError(f"a scene needs one pose per object ({len(objects)} objects, {len(poses)} poses)")
+            raise ValueError(f"a scene needs one pose per object ({len(objects)} objects, "
+                             f"{len(poses)} poses)")
         object.__setattr__(self, "objects", objects)
         object.__setattr__(self, "poses", poses)
 
@@ -161,7 +162,8 @@ class GraspSimulator:
         lifted = None
         if self.layout.objects > 1 and monitor.max_rise >= self.trial.min_lift:
             lifted = monitor.carried
-        return TrialResult(outcome is Outcome.SUCCESS, outcome, float(monitor.rise), steps, state.copy(), lifted)
+        return TrialResult(outcome is Outcome.SUCCESS, outcome, float(monitor.rise), steps, state.copy(),
+                           lifted)
 
     # --- one trial, step loop --------------------------------------------------------------------
     def run(
