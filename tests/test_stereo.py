@@ -266,7 +266,7 @@ def _record_and_object(camera):
     box = trimesh.creation.box((0.12, 0.08, 0.06))
     obj = PreparedObject("box", "test", np.asarray(box.vertices), np.asarray(box.faces), [], 1.0, 0.1,
                          np.zeros(3), np.eye(3), "")
-    record = SceneRecord("0_box", {}, ObjectPose(np.array([0.0, 0.0, 0.03]), IDENTITY), camera,
+    record = SceneRecord("0_box", [{}], [ObjectPose(np.array([0.0, 0.0, 0.03]), IDENTITY)], camera,
                          PhysicsConfig(), GripperConfig(), TrialConfig(), SettleConfig(), seeds={"global": 0})
     return record, obj
 

@@ -24,6 +24,11 @@ absent in records made before framing, or with it off: ``pose`` is then where it
 ``versions`` (package versions), ``grasps`` (per row of ``grasps.txt``: the 3D pose and jaw size it
 was tried with) and ``stats`` (candidates, trials, rejections, successes).
 
+Version 3 is a cluttered scene (several objects, ``jacquard generate --objects-per-scene``): in
+place of ``object`` and ``pose`` it has ``objects``, one ``{"id", "object", "pose"}`` per object,
+``id`` its value in ``_instances.png`` (1, 2, ...; 0 is the table), ``object`` an entry as above; each
+record of ``grasps`` carries ``object``, the id of the object the trial lifted.
+
 Version 1 had no ``object.store``: its object is rebuilt from ``object.ref`` (the original mesh,
 decomposed through the user's hull cache), so it only loads where that source still is;
 ``jacquard upgrade ROOT`` (:mod:`jacquard.upgrade`) rewrites such scenes to version 2.
@@ -40,6 +45,7 @@ import platform
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -51,13 +57,15 @@ from jacquard.errors import DataError, JacquardError, SceneRebuildError
 from jacquard.objects.source import ObjectRef, prepare_object
 from jacquard.objects.types import PreparedObject
 from jacquard.raycast import MeshRaycaster
-from jacquard.sim.settle import ObjectPose
+from jacquard.sim.model import as_objects
+from jacquard.sim.settle import ObjectPose, as_poses
 from jacquard.sim.trial import SceneState
 from jacquard.store import StoredObject, load_object
 
 SCHEMA = "jacquard.scene"
 SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+CLUTTER_SCHEMA_VERSION = 3  # a scene of several objects (``objects``)
+READABLE_VERSIONS = (1, 2, 3)
 
 
 def package_versions() -> dict[str, str]:
@@ -75,11 +83,17 @@ def package_versions() -> dict[str, str]:
 
 @dataclass
 class SceneRecord:
-    """In-memory form of ``scene.json`` (see the module docstring for the keys)."""
+    """In-memory form of ``scene.json`` (see the module docstring for the keys).
+
+    ``objects`` and ``poses``: each object's entry (:meth:`object_entry`) and settled pose, in the
+    order of their instance ids; one of each for a one-object scene, whose file has them as
+    ``object`` and ``pose`` (version 2). A ``clutter`` record is written with ``objects`` (version 3),
+    even when it drew a single object.
+    """
 
     name: str
-    object: dict[str, Any]
-    pose: ObjectPose
+    objects: list[dict[str, Any]]
+    poses: list[ObjectPose]
     camera: Camera
     physics: PhysicsConfig
     gripper: GripperConfig
@@ -93,7 +107,27 @@ class SceneRecord:
     grasps: list[dict[str, Any]] = field(default_factory=list)
     stats: dict[str, Any] = field(default_factory=dict)
     framing: dict[str, Any] | None = None
+    clutter: bool = False
     version: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        if self.clutter:
+            self.version = CLUTTER_SCHEMA_VERSION
+
+    @property
+    def object(self) -> dict[str, Any]:
+        """The object entry of a one-object scene."""
+        return self._only(self.objects)
+
+    @property
+    def pose(self) -> ObjectPose:
+        """The settled pose of a one-object scene's object."""
+        return self._only(self.poses)
+
+    def _only(self, items: list) -> Any:
+        if len(items) != 1 or self.clutter:
+            raise ValueError(f"{self.name} is a scene of {len(items)} objects: read `objects` and `poses`")
+        return items[0]
 
     @staticmethod
     def object_entry(obj: PreparedObject, config: ObjectConfig, stored: StoredObject) -> dict[str, Any]:
@@ -114,12 +148,16 @@ class SceneRecord:
         }
 
     def to_dict(self) -> dict[str, Any]:
+        if self.clutter:
+            placed = {"objects": [{"id": i + 1, "object": entry, "pose": pose.to_dict()}
+                                  for i, (entry, pose) in enumerate(zip(self.objects, self.poses, strict=True))]}
+        else:
+            placed = {"object": self.object, "pose": self.pose.to_dict()}
         return {
             "schema": SCHEMA,
             "version": self.version,
             "name": self.name,
-            "object": self.object,
-            "pose": self.pose.to_dict(),
+            **placed,
             "camera": self.camera.to_dict(),
             "physics": self.physics.to_dict(),
             "gripper": self.gripper.to_dict(),
@@ -145,13 +183,23 @@ class SceneRecord:
             raise DataError(path, f"scene schema version {version!r} is not supported "
                                   f"(this jacquard reads versions {', '.join(map(str, READABLE_VERSIONS))})")
         try:
+            clutter = version >= CLUTTER_SCHEMA_VERSION
+            if clutter:
+                placed = sorted(d["objects"], key=lambda o: int(o["id"]))
+                if [int(o["id"]) for o in placed] != list(range(1, len(placed) + 1)) or not placed:
+                    raise ValueError("objects must have the ids 1, 2, ... N")
+                objects = [o["object"] for o in placed]
+                poses = [ObjectPose.from_dict(o["pose"]) for o in placed]
+            else:
+                objects, poses = [d["object"]], [ObjectPose.from_dict(d["pose"])]
             if version >= 2:
-                StoredObject.from_dict(d["object"]["store"])
+                for entry in objects:
+                    StoredObject.from_dict(entry["store"])
             return cls(
                 version=version,
                 name=d["name"],
-                object=d["object"],
-                pose=ObjectPose.from_dict(d["pose"]),
+                objects=objects,
+                poses=poses,
                 camera=Camera.from_dict(d["camera"]),
                 physics=PhysicsConfig.from_record(d["physics"]),
                 gripper=GripperConfig.from_dict(d["gripper"]),
@@ -165,6 +213,7 @@ class SceneRecord:
                 grasps=d.get("grasps", []),
                 stats=d.get("stats", {}),
                 framing=d.get("framing"),
+                clutter=clutter,
             )
         except (KeyError, TypeError, ValueError) as e:
             raise DataError(path, f"invalid scene file ({type(e).__name__}: {e})") from None
@@ -174,14 +223,24 @@ class SceneRecord:
         """The object's store entry (None for a version-1 record)."""
         return StoredObject.from_dict(self.object["store"]) if "store" in self.object else None
 
+    @property
+    def stored_objects(self) -> list[StoredObject]:
+        """Every object's store entry (none for a version-1 record)."""
+        return [StoredObject.from_dict(e["store"]) for e in self.objects if "store" in e]
+
+    def rebuild_objects(self, root: str | Path, path: str = "<scene>") -> tuple[PreparedObject, ...]:
+        """The recorded objects, in order: :meth:`rebuild_object` for each."""
+        if not self.clutter:
+            return (self.rebuild_object(root, path),)
+        return tuple(self._from_store(root, entry, path) for entry in self.objects)
+
     def rebuild_object(self, root: str | Path, path: str = "<scene>") -> PreparedObject:
         """The recorded object, from the object store of the dataset at ``root``.
 
         A version-1 record has no store entry: its object is rebuilt from its original source
         (:meth:`rebuild_from_source`). Raises :class:`SceneRebuildError` when it cannot be.
         """
-        stored = self.stored
-        if stored is None:
+        if self.stored is None:
             try:
                 return self.rebuild_from_source(path=path)
             except JacquardError as e:
@@ -189,8 +248,13 @@ class SceneRecord:
                                               f"source, which failed ({e}); once the source is reachable, "
                                               f"`jacquard upgrade {root}` makes the dataset "
                                               "self-contained") from e
+        return self._from_store(root, self.object, path)
+
+    @staticmethod
+    def _from_store(root: str | Path, entry: dict[str, Any], path: str) -> PreparedObject:
+        stored = StoredObject.from_dict(entry["store"])
         obj = load_object(root, stored, path)
-        if obj.hull_hash != self.object["hull_hash"]:
+        if obj.hull_hash != entry["hull_hash"]:
             raise SceneRebuildError(path, f"the object store entry {stored.path} does not have the collision "
                                           "hulls the scene was made with (hash differs)")
         return obj
@@ -212,16 +276,18 @@ class SceneRecord:
 
 @dataclass(eq=False)
 class Scene:
-    """One scene: the settled object at ``pose`` seen by ``camera``, in the simulation given by
-    ``physics``, ``gripper`` and ``trial``.
+    """One scene: the settled objects at their ``poses`` seen by ``camera``, in the simulation given
+    by ``physics``, ``gripper`` and ``trial``. One object (``Scene(obj, pose, camera)``), or several
+    in a cluttered scene (``Scene(objects, poses, camera)``, in the order of their instance ids).
 
     ``record`` is its scene.json once it has one (generation makes it after annotation, SGT and
-    rendering read it). ``depth`` (float32, the image that is written) and ``mask`` are ray cast from
-    the exact geometry on first use, unless given (read from the scene's files).
+    rendering read it). ``depth`` (float32, the image that is written), ``mask`` (the union of the
+    objects) and ``instances`` (0 on the table, ``i + 1`` where object ``i`` is nearest) are ray cast
+    from the exact geometry on first use, unless given (read from the scene's files).
     """
 
-    obj: PreparedObject
-    pose: ObjectPose
+    objects: tuple[PreparedObject, ...]
+    poses: tuple[ObjectPose, ...]
     camera: Camera
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
@@ -230,40 +296,75 @@ class Scene:
     given_depth: np.ndarray | None = field(default=None, repr=False)
     given_mask: np.ndarray | None = field(default=None, repr=False)
 
+    def __post_init__(self) -> None:
+        self.objects, self.poses = as_objects(self.objects), as_poses(self.poses)
+        if len(self.objects) != len(self.poses) or not self.objects:
+            raise ValueError(f"a scene needs one pose per object ({len(self.objects)} objects, "
+                             f"{len(self.poses)} poses)")
+
     @classmethod
-    def from_record(cls, record: SceneRecord, obj: PreparedObject, depth: np.ndarray | None = None,
-                    mask: np.ndarray | None = None) -> Scene:
-        """The scene a record describes, with its object (``record.rebuild_object``) and, where
+    def from_record(cls, record: SceneRecord, obj: PreparedObject | Sequence[PreparedObject],
+                    depth: np.ndarray | None = None, mask: np.ndarray | None = None) -> Scene:
+        """The scene a record describes, with its objects (``record.rebuild_objects``) and, where
         read from its files, its depth and mask."""
-        return cls(obj, record.pose, record.camera, record.physics, record.gripper, record.trial, record,
-                   depth, mask)
+        return cls(as_objects(obj), record.poses, record.camera, record.physics, record.gripper,
+                   record.trial, record, depth, mask)
+
+    @property
+    def cluttered(self) -> bool:
+        """Whether the scene has several objects."""
+        return len(self.objects) > 1
+
+    @property
+    def obj(self) -> PreparedObject:
+        """The object of a one-object scene."""
+        return self.state.obj
+
+    @property
+    def pose(self) -> ObjectPose:
+        """The pose of a one-object scene's object."""
+        return self.state.pose
 
     @property
     def state(self) -> SceneState:
-        """What the simulator needs of it: the object and its pose."""
-        return SceneState(self.obj, self.pose)
+        """What the simulator needs of it: the objects and their poses."""
+        return SceneState(self.objects, self.poses)
 
     @cached_property
-    def raycaster(self) -> MeshRaycaster:
-        """The object's ray caster (its BVH is built once per scene)."""
-        return MeshRaycaster(self.obj.mesh_vertices, self.obj.mesh_faces)
-
-    @cached_property
-    def _images(self) -> tuple[np.ndarray, np.ndarray]:
-        depth, mask = self.given_depth, self.given_mask
-        if depth is None or mask is None:
-            pose = (self.pose.position, self.pose.quaternion)
-            cast_depth, cast_mask = self.raycaster.render(self.camera, pose)
-            depth = cast_depth if depth is None else depth
-            mask = cast_mask if mask is None else mask
-        return np.asarray(depth, dtype=np.float32), mask
+    def raycasters(self) -> tuple[MeshRaycaster, ...]:
+        """Each object's ray caster (its BVH is built once per scene)."""
+        return tuple(MeshRaycaster(o.mesh_vertices, o.mesh_faces) for o in self.objects)
 
     @property
+    def raycaster(self) -> MeshRaycaster:
+        """The ray caster of a one-object scene's object."""
+        if self.cluttered:
+            raise ValueError(f"the scene has {len(self.objects)} objects, not one")
+        return self.raycasters[0]
+
+    @cached_property
+    def _cast(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Depth, mask and instances ray cast from the geometry (the nearest object or the table)."""
+        objects = np.stack([r.object_depth(self.camera, (p.position, p.quaternion))
+                            for r, p in zip(self.raycasters, self.poses, strict=True)])
+        plane = self.camera.plane_depth(0.0)
+        nearest = objects.min(axis=0)
+        seen = nearest < plane
+        instances = np.where(seen, objects.argmin(axis=0) + 1, 0).astype(np.uint16)
+        return np.where(seen, nearest, plane).astype(np.float32), seen, instances
+
+    @cached_property
     def depth(self) -> np.ndarray:
         """Perfect depth, float32 metres (ray cast on first use unless given)."""
-        return self._images[0]
+        given = self.given_depth
+        return self._cast[0] if given is None else np.asarray(given, dtype=np.float32)
 
     @property
     def mask(self) -> np.ndarray:
-        """The object's mask (ray cast on first use unless given)."""
-        return self._images[1]
+        """The objects' mask, their union (ray cast on first use unless given)."""
+        return self._cast[1] if self.given_mask is None else self.given_mask
+
+    @property
+    def instances(self) -> np.ndarray:
+        """uint16 object ids: 0 on the table, ``i + 1`` where object ``i`` is the nearest (ray cast)."""
+        return self._cast[2]

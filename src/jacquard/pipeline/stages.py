@@ -78,8 +78,8 @@ def make_scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Cam
     """
     texture_rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))
     entry = SceneRecord.object_entry(obj, config.objects, stored)
-    return SceneRecord(name=scene_name(k, obj.name), object=entry,
-                       pose=pose, camera=camera, physics=config.physics, gripper=config.gripper,
+    return SceneRecord(name=scene_name(k, obj.name), objects=[entry],
+                       poses=[pose], camera=camera, physics=config.physics, gripper=config.gripper,
                        trial=config.trial, settle=config.settle, plane_texture=plane_texture(texture_rng),
                        seeds=seeds, **fields)
 
