@@ -42,10 +42,10 @@ writing and SGT take it.
 from __future__ import annotations
 
 import platform
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -149,8 +149,9 @@ class SceneRecord:
 
     def to_dict(self) -> dict[str, Any]:
         if self.clutter:
+            pairs = enumerate(zip(self.objects, self.poses, strict=True))
             placed = {"objects": [{"id": i + 1, "object": entry, "pose": pose.to_dict()}
-                                  for i, (entry, pose) in enumerate(zip(self.objects, self.poses, strict=True))]}
+                                  for i, (entry, pose) in pairs]}
         else:
             placed = {"object": self.object, "pose": self.pose.to_dict()}
         return {
