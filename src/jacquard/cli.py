@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from jacquard.config.annotate import SamplerConfig
-from jacquard.config.generate import EXECUTORS, GenerateConfig
+from jacquard.config.generate import EXECUTORS, ClutterConfig, GenerateConfig
 from jacquard.config.learn import (
     DATASET_FORMATS,
     DEFAULT_INPUT_SIZE,
@@ -148,6 +148,8 @@ def generate(
     unit: float | None = typer.Option(None, "--unit", min=0.0, help=about(ObjectConfig, "unit")),
     gripper_fit: bool | None = typer.Option(None, "--gripper-fit/--no-gripper-fit",
                                             help=about(ObjectConfig, "gripper_fit")),
+    objects_per_scene: str | None = typer.Option(None, "--objects-per-scene",
+                                                 help=about(ClutterConfig, "objects_per_scene")),
 ) -> None:
     """Generate a Jacquard dataset: settle objects, label grasps by simulated trials, write files.
 
@@ -171,6 +173,7 @@ def generate(
         "annotation": {"sampler": {"candidates": candidates}},
         "objects": {"size_law": size_law, "unit": unit, "gripper_fit": gripper_fit},
         "render": {"enabled": False if no_render else None},
+        "clutter": {"objects_per_scene": objects_per_scene},
     })
     try:
         with generation_progress(console) as (on_plan, on_scene):

@@ -124,9 +124,10 @@ def read_png(path: str | Path, channels: int) -> np.ndarray:
 def write_png(path: str | Path, image: np.ndarray) -> None:
     from PIL import Image
 
+    """An 8-bit PNG (grey or RGB), or a 16-bit grey one from a 2-D uint16 image (instance ids)."""
     image = np.asarray(image)
-    if image.dtype != np.uint8:
-        raise ValueError(f"PNG images are written as uint8, got {image.dtype}")
+    if image.dtype != np.uint8 and not (image.dtype == np.uint16 and image.ndim == 2):
+        raise ValueError(f"PNG images are written as uint8 (or 2-D uint16), got {image.dtype}")
     with atomic_path(path) as tmp:
         # Level 3 is 2.5× faster than the default 6 for a few percent larger files.
         Image.fromarray(image).save(tmp, format="PNG", compress_level=3)

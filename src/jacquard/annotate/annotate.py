@@ -4,6 +4,12 @@ Self-consistency is by construction: every trial starts from exactly what SGT wi
 rectangle as written (5 decimals), the depth image as written (float32), the same
 ``trial_pose`` and the object at its recorded pose — so a grasp written as good succeeds again
 when SGT re-simulates it.
+
+In a scene of several objects a success is a trial that lifted, carried and dropped exactly one
+of them; each written row records which (``Annotation.objects``), and a success counts again (its
+robust moves, its other jaw sizes) only when it lifts that same object. Candidates are drawn over
+the union of the objects, and dedup is in the image as for one object (two grasps a few pixels
+and degrees apart are one grasp, whichever object they meet).
 """
 
 from __future__ import annotations
@@ -32,9 +38,14 @@ class Annotation:
     poses: list[GraspPose]
     jaws_m: list[float]
     stats: dict[str, Any] = field(default_factory=dict)
+    objects: list[int | None] = field(default_factory=list)  # per row: the object lifted (index), or None
 
     def pose_records(self) -> list[dict[str, Any]]:
-        return [{**p.to_dict(), "jaw_size": j} for p, j in zip(self.poses, self.jaws_m, strict=True)]
+        """Per row: its 3D pose and jaw size, and in a scene of several objects the id of the object
+        it lifted (``object``: index + 1, as in ``_instances.png``)."""
+        lifted = self.objects or [None] * len(self.poses)
+        return [{**p.to_dict(), "jaw_size": j, **({} if o is None else {"object": o + 1})}
+                for p, j, o in zip(self.poses, self.jaws_m, lifted, strict=True)]
 
 
 def grasp_pose(view: DepthView, grasp: Grasp, trial: TrialConfig) -> GraspPose | None:
@@ -100,6 +111,15 @@ class SceneCandidates:
         return True
 
 
+def clutter_stats(count: int, positions: list[int | None], rows: list[int | None],
+                  pass2_other_object: int) -> dict[str, Any]:
+    """A cluttered scene's labels per object (by index): positions, rows, and the pass-2 successes
+    that lifted another object than their position's (not written)."""
+    return {"positions_by_object": [positions.count(i) for i in range(count)],
+            "rows_by_object": [rows.count(i) for i in range(count)],
+            "pass2_other_object": pass2_other_object}
+
+
 def annotate_scene(scene: Scene, rng: np.random.Generator,
                    config: AnnotationConfig | None = None) -> Annotation:
     """Successful grasps of one settled scene, tried in its own simulation (physics, gripper, trial),
@@ -131,10 +151,12 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
 
     scale = camera.width / 1024.0
 
-    def robust(found: list[tuple[Grasp, GraspPose]], jaw: float | None, moves: int) -> list[bool]:
-        """Which successes succeed again moved by each of the first ``moves`` robust moves (a move
-        without a pose fails). One batch of trials per move, and a success that failed a move is not
-        tried with the next: the answer is the same, at fewer trials."""
+    def robust(found: list[tuple[Grasp, GraspPose]], lifted: list[int | None], jaw: float | None,
+               moves: int) -> list[bool]:
+        """Which successes succeed again, lifting the same object (``lifted``), moved by each of the
+        first ``moves`` robust moves (a move without a pose fails). One batch of trials per move, and
+        a success that failed a move is not tried with the next: the answer is the same, at fewer
+        trials."""
         nonlocal robust_trials
         ok = [True] * len(found)
         for move in config.robust_moves[:moves]:
@@ -150,11 +172,12 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
             out = run_trials(state, [p for _, p in tried], physics=physics, gripper=gripper,
                              trial=trial, jaw=jaw, nthread=config.threads) if tried else []
             for (i, _), r in zip(tried, out, strict=True):
-                ok[i] = r.success
+                ok[i] = r.success and r.lifted == lifted[i]
             robust_trials += len(tried)
         return ok
 
-    def robust_positions(batch: list[tuple[Grasp, GraspPose]], new: list[int]) -> dict[int, bool]:
+    def robust_positions(batch: list[tuple[Grasp, GraspPose]], lifted: list[int | None],
+                         new: list[int]) -> dict[int, bool]:
         """Which of a batch's new successes (indices into ``batch``, in order) hold, decided only for
         those that could become a position: a success covered by an earlier one of the batch that
         holds is dropped by dedup whatever its own check says, so it is not checked. Checks the
@@ -168,8 +191,8 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
                          and k not in holds]
             if not unchecked:
                 return holds
-            holds.update(zip(unchecked, robust([batch[k] for k in unchecked], first,
-                                               len(config.robust_moves)), strict=True))
+            holds.update(zip(unchecked, robust([batch[k] for k in unchecked], [lifted[k] for k in unchecked],
+                                               first, len(config.robust_moves)), strict=True))
 
     robust_trials = 0
     candidates = SceneCandidates(draw, view.has_surface, config)
@@ -190,6 +213,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     kept_grasps = KeptGrasps(config.dedup, camera.width)
     failed_regions = FailedRegions(config.skip_failed_regions, config.failed_region, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
+    kept_objects: list[int | None] = []  # the object each kept position lifted
     successes = skipped = in_failed_regions = stale = start = fragile = unlocated = 0
     dry_top_ups = 0
     new_by_chunk: list[int] = []
@@ -221,7 +245,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
             # before them; a success that another one of the batch covers is never checked).
             new = [k for k, ((g, _), r) in enumerate(zip(batch, out, strict=True))
                    if r.success and not kept_grasps.covers(g)]
-            holds = robust_positions(batch, new)
+            holds = robust_positions(batch, [r.lifted for r in out], new)
             for k, ((g, p), r) in enumerate(zip(batch, out, strict=True)):
                 successes += r.success
                 if r.steps > 0:
@@ -230,6 +254,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
                 # Near-duplicates go before pass 2, so they cost no more trials.
                 if holds.get(k, False) and kept_grasps.add(g):
                     kept.append((g, p))
+                    kept_objects.append(r.lifted)
         for g, success in simulated:
             failed_regions.record(g, success)
         new_by_chunk.append(len(kept) - before)
@@ -250,8 +275,10 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
              if (found := row_and_pose(kept[i][0], s, kept[i][1])) is not None]
     results2 = run_trials(state, [p for _, _, (_, p) in tries], physics=physics, gripper=gripper,
                           trial=trial, nthread=config.threads) if tries else []
-    won = [(i, s, found) for (i, s, found), r in zip(tries, results2, strict=True) if r.success]
-    holds2 = robust([found for _, _, found in won], None, config.robust_moves_other_jaws)
+    won = [(i, s, found) for (i, s, found), r in zip(tries, results2, strict=True)
+           if r.success and r.lifted == kept_objects[i]]
+    holds2 = robust([found for _, _, found in won], [kept_objects[i] for i, _, _ in won], None,
+                    config.robust_moves_other_jaws)
     extra: dict[int, list[tuple[float, Grasp, GraspPose]]] = {}
     for (i, s, (g, p)), ok in zip(won, holds2, strict=True):
         if ok:
@@ -260,11 +287,13 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     rows: list[Grasp] = []
     poses: list[GraspPose] = []
     jaws: list[float] = []
+    objects: list[int | None] = []
     for i, (g, p) in enumerate(kept):
         for s, row, pose in [(first, g, p), *extra.get(i, [])]:
             rows.append(row)
             poses.append(replace(pose, jaw=s))
             jaws.append(s)
+            objects.append(kept_objects[i])
     stats = {
         "candidates": candidates.drawn,  # all drawn, the top-ups included
         "top_up_chunks": candidates.top_ups,
@@ -280,10 +309,12 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
         "pass1_new_positions_by_chunk": new_by_chunk,
         "pass2_trials": len(tries),
         "pass2_successes": sum(r.success for r in results2),
+        **(clutter_stats(len(scene.objects), kept_objects, objects,
+                         sum(r.success for r in results2) - len(won)) if scene.cluttered else {}),
         "robust_trials": robust_trials,
         "pass1_fragile": fragile,
         "pass2_fragile": len(won) - sum(holds2),
         "rows": len(rows),
         "simulated_trials": sum(r.steps > 0 for r in results) + sum(r.steps > 0 for r in results2),
     }
-    return Annotation(rows, poses, jaws, stats)
+    return Annotation(rows, poses, jaws, stats, objects)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from jacquard.config.annotate import AnnotationConfig
 from jacquard.config.objects import ObjectConfig
@@ -13,6 +13,49 @@ from jacquard.config.sim import FramingConfig, GripperConfig, PhysicsConfig, Set
 from jacquard.errors import DataError
 
 EXECUTORS = ("local", "ray")  # where scenes and trials run: worker processes here, or Ray actors
+
+
+def parse_objects_per_scene(value: object) -> tuple[int, int]:
+    """``3``, ``"3"`` or ``"2-5"`` (drawn per scene from that range) → (fewest, most)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        lo = hi = value
+    elif isinstance(value, str):
+        parts = value.split("-")
+        try:
+            lo, hi = (int(parts[0]), int(parts[-1])) if len(parts) <= 2 else (0, -1)
+        except ValueError:
+            raise ValueError(f"objects per scene must look like 3 or 2-5, got {value!r}") from None
+    elif isinstance(value, list | tuple) and len(value) == 2:
+        lo, hi = (int(v) for v in value)
+    else:
+        raise ValueError(f"objects per scene must look like 3 or 2-5, got {value!r}")
+    if not 1 <= lo <= hi:
+        raise ValueError(f"objects per scene: need 1 <= fewest <= most, got {value!r}")
+    return lo, hi
+
+
+class ClutterConfig(BaseModel):
+    """Scenes of several objects (``--objects-per-scene``): the paper's stated future work."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    objects_per_scene: tuple[int, int] = Field(
+        (1, 1), description="objects in a scene: N, or a range a-b drawn per scene (1: one object per "
+        "scene, as real Jacquard)")
+    drop_xy_radius: float = Field(0.12, gt=0, description="each object dropped over a disc of this "
+                                  "radius around the optical axis, m")
+    redraws: int = Field(4, ge=0, description="a scene whose objects do not come to rest wholly in "
+                         "view is dropped again with new poses, at most this many times")
+
+    @field_validator("objects_per_scene", mode="before")
+    @classmethod
+    def _range(cls, value: object) -> tuple[int, int]:
+        return parse_objects_per_scene(value)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether scenes are cluttered (laid out and recorded as such, even when one is drawn)."""
+        return self.objects_per_scene != (1, 1)
 
 
 class GenerateConfig(BaseModel):
@@ -32,6 +75,15 @@ class GenerateConfig(BaseModel):
     trial: TrialConfig = Field(default_factory=TrialConfig)
     annotation: AnnotationConfig = Field(default_factory=AnnotationConfig)
     render: RenderSettings = Field(default_factory=RenderSettings)
+    clutter: ClutterConfig = Field(default_factory=ClutterConfig)
+
+    @model_validator(mode="after")
+    def _clutter_is_geometry_only(self) -> GenerateConfig:
+        if self.clutter.enabled and self.render.enabled:
+            raise ValueError("scenes of several objects are geometry-only in this version "
+                             "(render.enabled = false, --no-render): their RGB and stereo depth are not "
+                             "rendered yet")
+        return self
 
     @classmethod
     def load(cls, path: str | Path | None = None, overrides: dict | None = None) -> GenerateConfig:

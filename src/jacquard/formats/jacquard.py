@@ -48,6 +48,7 @@ SCENE_FILES = {
     "mask": "mask.png",
     "grasps": "grasps.txt",
     "scene": "scene.json",
+    "instances": "instances.png",  # a scene of several objects: 16-bit object ids, 0 on the table
 }
 STEREO_INVALID = -1.0
 _SCENE_RE = re.compile(r"^(\d+)_(.+)$")
@@ -191,6 +192,13 @@ class JacquardScene:
         return self._check_size("mask", raw) > 0
 
     @cached_property
+    def instances(self) -> np.ndarray:
+        """(H, W) uint16 object ids of a scene of several objects: 0 on the table, ``i`` where the
+        object with ``id`` ``i`` in its scene.json is seen."""
+        raw = read_png(self.path("instances"), channels=1)
+        return self._check_size("instances", raw).astype(np.uint16)
+
+    @cached_property
     def grasps(self) -> list[Grasp]:
         path = self.path("grasps")
         grasps = parse_grasps(read_text(path), path)
@@ -288,13 +296,15 @@ def write_scene(
     mask: np.ndarray | None = None,
     grasps: Sequence[Grasp] | None = None,
     scene_info: dict | None = None,
+    instances: np.ndarray | None = None,
 ) -> JacquardScene:
     """Write the given parts of a scene, each file atomically. Returns the scene for reading back."""
     if "_" in obj_id or "/" in obj_id or not obj_id:
         raise ValueError(f"object id must be non-empty without '_' or '/': {obj_id!r}")
     scene = JacquardScene(Path(root) / obj_id, k, obj_id)
     shapes = {n: a.shape[:2] for n, a in
-              (("rgb", rgb), ("perfect_depth", perfect_depth), ("stereo_depth", stereo_depth), ("mask", mask))
+              (("rgb", rgb), ("perfect_depth", perfect_depth), ("stereo_depth", stereo_depth), ("mask", mask),
+               ("instances", instances))
               if a is not None}
     if len(set(shapes.values())) > 1:
         raise ValueError(f"images of one scene must share a size, got {shapes}")
@@ -310,6 +320,8 @@ def write_scene(
     if mask is not None:
         m = np.asarray(mask)
         write_png(scene.path("mask"), np.where(m > 0, 255, 0).astype(np.uint8))
+    if instances is not None:
+        write_png(scene.path("instances"), np.asarray(instances).astype(np.uint16))
     if scene_info is not None:
         write_text_atomic(scene.path("scene"), json.dumps(scene_info, indent=2, sort_keys=True) + "\n")
     # grasps.txt last: it is what makes a scene visible (to peers' glob and to JacquardDataset), so a

@@ -37,7 +37,7 @@ def default_workers() -> int:
 
 def crashed_outcome(job: SceneJob, how: str) -> SceneOutcome:
     """The record of a scene whose worker died while running it."""
-    return SceneOutcome(job.ref.name, job.k, CRASHED, error=f"{job.ref.source}: {how} during this scene")
+    return SceneOutcome(job.folder, job.k, CRASHED, error=f"{job.source}: {how} during this scene")
 
 
 def run_sequential(jobs: Sequence[SceneJob], out: Path, config: GenerateConfig) -> Iterator[SceneOutcome]:

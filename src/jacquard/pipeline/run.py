@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from contextlib import closing
+from dataclasses import replace
 from pathlib import Path
 
 from jacquard.config.generate import GenerateConfig
@@ -38,11 +39,12 @@ LABEL_FILES = ("perfect_depth", "mask", "scene", "grasps")
 RENDER_FILES = ("rgb", "stereo_depth")
 def required_files(config: GenerateConfig) -> tuple[str, ...]:
     """The files (``SCENE_FILES`` kinds) a finished scene has under ``config``."""
-    return LABEL_FILES + RENDER_FILES if config.render.enabled else LABEL_FILES
+    labels = LABEL_FILES + ("instances",) if config.clutter.enabled else LABEL_FILES
+    return labels + RENDER_FILES if config.render.enabled else labels
 
 
 def scene_file(out: Path, job: SceneJob, kind: str) -> Path:
-    return out / job.ref.name / f"{job.name}_{SCENE_FILES[kind]}"
+    return out / job.folder / f"{job.name}_{SCENE_FILES[kind]}"
 
 
 def scene_on_disk(out: Path, job: SceneJob, config: GenerateConfig) -> Path | None:
@@ -58,7 +60,7 @@ def labelled_on_disk(out: Path, job: SceneJob) -> bool:
 
 def remove_leftovers(out: Path, job: SceneJob) -> None:
     """Delete the hidden temporary files a killed run left for a scene about to be redone."""
-    for leftover in (out / job.ref.name).glob(f".{job.name}_*.tmp"):
+    for leftover in (out / job.folder).glob(f".{job.name}_*.tmp"):
         leftover.unlink(missing_ok=True)
 
 
@@ -84,7 +86,7 @@ def generate_dataset(
     config = config or GenerateConfig()
     out = Path(out)
     refs = resolve_objects(spec, seed=config.seed)
-    jobs = plan_jobs(refs, config.scenes_per_object, parse_shard(shard))
+    jobs = plan_jobs(refs, config.scenes_per_object, parse_shard(shard), config.clutter, config.seed)
     claim_dataset(out, spec, config)  # refuses other settings before anything is written
     remove_stale_entries(out)
     records = read_manifest(out)
@@ -95,17 +97,17 @@ def generate_dataset(
             on_disk = scene_on_disk(out, job, config)
             rec = records.get(job.name)
             if on_disk is not None:
-                done = outcome_from_scene_json(job.ref.name, job.k, on_disk)
+                done = outcome_from_scene_json(job.folder, job.k, on_disk)
                 if rec is None or rec["status"] != "ok":
                     manifest.append(done)
                 done.skipped = True
                 outcomes.append(done)
             elif rec is not None and skip_on_resume(rec, retry_failed):
-                outcomes.append(SceneOutcome(job.ref.name, job.k, rec["status"], error=rec.get("error"),
+                outcomes.append(SceneOutcome(job.folder, job.k, rec["status"], error=rec.get("error"),
                                              skipped=True, crashes=rec.get("crashes", 0)))
             else:
                 remove_leftovers(out, job)
-                todo.append(SceneJob(job.ref, job.k, render_only=labelled_on_disk(out, job)))
+                todo.append(replace(job, render_only=labelled_on_disk(out, job)))
         if on_plan:
             on_plan(len(jobs), len(todo))
         bug = record_outcomes(run_jobs(todo, out, config, executor=executor, workers=workers,

@@ -9,6 +9,8 @@ In the set (``output_settings``):
 * ``objects_spec``: the ``--objects`` value (an existing path made absolute, so ``meshes`` and
   ``./meshes`` are the same);
 * ``seed``, ``scenes_per_object``, ``resolution``;
+* ``clutter``: every field, for a run of several objects per scene (left out for one per scene, so a
+  dataset made before clutter existed has the same settings);
 * ``objects``: size law, range, unit, gripper fit, mass law, the decomposition's CoACD settings and
   simplification (``ObjectConfig``);
 * ``physics``, ``settle``, ``framing``, ``gripper``, ``trial``, ``annotation``: every field;
@@ -78,6 +80,8 @@ def output_settings(spec: str, config: GenerateConfig) -> dict[str, Any]:
         for key in parents:
             node = node[key]
         node.pop(leaf, None)
+    if not config.clutter.enabled:  # one object per scene: the settings as before clutter existed
+        data.pop("clutter")
     render = data.pop("render")
     render.pop("enabled")
     return {"objects_spec": objects_spec(spec), **data, "render": render if config.render.enabled else None}

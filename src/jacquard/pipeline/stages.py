@@ -14,6 +14,7 @@ depend on which other objects or scenes are generated, nor on their order or wor
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -76,12 +77,19 @@ def make_scene_record(obj: PreparedObject, k: int, pose: ObjectPose, camera: Cam
 
     ``fields`` adds what only some callers have (annotation settings, grasps, stats).
     """
-    texture_rng = np.random.default_rng(derive_seed(config.seed, obj.name, k, "texture"))
-    entry = SceneRecord.object_entry(obj, config.objects, stored)
-    return SceneRecord(name=scene_name(k, obj.name), objects=[entry],
-                       poses=[pose], camera=camera, physics=config.physics, gripper=config.gripper,
-                       trial=config.trial, settle=config.settle, plane_texture=plane_texture(texture_rng),
-                       seeds=seeds, **fields)
+    return record_of(obj.name, k, [obj], [pose], camera, config, seeds, [stored], **fields)
+
+
+def record_of(folder: str, k: int, objects: Sequence[PreparedObject], poses: Sequence[ObjectPose],
+              camera: Camera, config: GenerateConfig, seeds: dict[str, int], stored: Sequence[StoredObject],
+              **fields: Any) -> SceneRecord:
+    """The record of scene ``k`` named by ``folder`` (the object's id, or the clutter folder), its
+    objects (stored at ``stored``) at ``poses``, with its table texture seeded by that name."""
+    texture_rng = np.random.default_rng(derive_seed(config.seed, folder, k, "texture"))
+    entries = [SceneRecord.object_entry(o, config.objects, s) for o, s in zip(objects, stored, strict=True)]
+    return SceneRecord(name=scene_name(k, folder), objects=entries, poses=list(poses), camera=camera,
+                       physics=config.physics, gripper=config.gripper, trial=config.trial,
+                       settle=config.settle, plane_texture=plane_texture(texture_rng), seeds=seeds, **fields)
 
 
 def object_size_record(obj: PreparedObject) -> dict:
@@ -106,30 +114,39 @@ def generate_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfi
     scene.depth  # noqa: B018  (ray cast now, timed as its own stage)
     timing["raycast"] = time.perf_counter() - t0
 
+    seeds = {"global": config.seed, "settle": settle_seed}
+    return label_and_write(scene, obj.name, k, out, config, timing, seeds, object_size_record(obj),
+                           framing=None if framing is None else framing.record(), settling=result.to_dict())
+
+
+def label_and_write(scene: Scene, folder: str, k: int, out: Path, config: GenerateConfig,
+                    timing: dict[str, float], seeds: dict[str, int], size: dict,
+                    **fields: Any) -> SceneOutcome:
+    """Annotate a settled scene (named by ``folder`` and ``k``) and, when it got grasps, store its
+    objects, render it if the settings ask, and write it; ``fields`` go into its record."""
     t0 = time.perf_counter()
-    annotate_seed = derive_seed(config.seed, obj.name, k, "annotate")
-    ann = annotate_scene(scene, np.random.default_rng(annotate_seed), config.annotation)
+    seeds = {**seeds, "annotate": derive_seed(config.seed, folder, k, "annotate")}
+    ann = annotate_scene(scene, np.random.default_rng(seeds["annotate"]), config.annotation)
     timing["annotate"] = time.perf_counter() - t0
-    outcome = SceneOutcome(obj.name, k, "ok" if ann.grasps else "no_grasps", len(ann.grasps),
-                           ann.stats["positions"], timing, stats=ann.stats, size=object_size_record(obj))
+    outcome = SceneOutcome(folder, k, "ok" if ann.grasps else "no_grasps", len(ann.grasps),
+                           ann.stats["positions"], timing, stats=ann.stats, size=size)
     if not ann.grasps:
         outcome.error = "no successful grasp"
         return outcome
 
-    # The object goes into the dataset's store before any scene names it.
-    stored = put_object(out, obj)
-    scene.record = make_scene_record(obj, k, scene.pose, scene.camera, config,
-                                {"global": config.seed, "settle": settle_seed, "annotate": annotate_seed},
-                                stored, annotation=config.annotation.model_dump(mode="json"),
-                                framing=None if framing is None else framing.record(),
-                                settling=result.to_dict(), grasps=ann.pose_records(), stats=ann.stats)
+    # The objects go into the dataset's store before any scene names them.
+    stored = [put_object(out, obj) for obj in scene.objects]
+    clutter = config.clutter.enabled
+    scene.record = record_of(folder, k, scene.objects, scene.poses, scene.camera, config, seeds, stored,
+                             annotation=config.annotation.model_dump(mode="json"), grasps=ann.pose_records(),
+                             stats=ann.stats, clutter=clutter, **fields)
     images: dict[str, np.ndarray] = {}
     if config.render.enabled:
         images = render_images(scene, config.render, timing)
     t0 = time.perf_counter()
     # write_scene writes grasps.txt last: the scene becomes visible only once complete.
-    write_scene(out, obj.name, k, perfect_depth=scene.depth, mask=scene.mask, grasps=ann.grasps,
-                scene_info=scene.record.to_dict(), **images)
+    write_scene(out, folder, k, perfect_depth=scene.depth, mask=scene.mask, grasps=ann.grasps,
+                instances=scene.instances if clutter else None, scene_info=scene.record.to_dict(), **images)
     timing["write"] = time.perf_counter() - t0
     return outcome
 

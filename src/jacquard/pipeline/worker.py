@@ -18,7 +18,9 @@ from pathlib import Path
 
 from jacquard.config.generate import GenerateConfig
 from jacquard.cpus import process_cpu_count
+from jacquard.objects.source import ObjectRef
 from jacquard.objects.types import PreparedObject
+from jacquard.pipeline.clutter import generate_clutter_scene
 from jacquard.pipeline.failures import BUG, failure_status, format_traceback
 from jacquard.pipeline.jobs import SceneJob
 from jacquard.pipeline.outcome import SceneOutcome, describe_error
@@ -65,16 +67,18 @@ class Worker:
         if cores > 0:
             limit_opencv_threads(cores)
         self._objects: OrderedDict[str, PreparedObject | Exception] = OrderedDict()
+        # A cluttered scene's objects all stay, and those of the next scene likely too.
+        self._cache_size = max(OBJECT_CACHE_SIZE, 2 * config.clutter.objects_per_scene[1])
 
-    def prepare(self, job: SceneJob) -> PreparedObject:
-        """The job's object, cached; a failure is cached too, so every scene reports it at once."""
-        key = job.ref.source
+    def prepare(self, ref: ObjectRef) -> PreparedObject:
+        """An object of a job, cached; a failure is cached too, so every scene reports it at once."""
+        key = ref.source
         if key not in self._objects:
             try:
-                self._objects[key] = prepare_scene_object(job.ref, self.config)
+                self._objects[key] = prepare_scene_object(ref, self.config)
             except Exception as e:  # recorded per scene by run()
                 self._objects[key] = e
-            while len(self._objects) > OBJECT_CACHE_SIZE:
+            while len(self._objects) > self._cache_size:
                 self._objects.popitem(last=False)
         self._objects.move_to_end(key)
         found = self._objects[key]
@@ -87,11 +91,15 @@ class Worker:
         ``bug`` (with the traceback) for any other exception (see :mod:`jacquard.pipeline.failures`)."""
         cpu = time.process_time()
         try:
-            work = render_scene if job.render_only else generate_scene
-            outcome = work(self.prepare(job), job.k, self.out, self.config)
+            if job.clutter:
+                objects = tuple(self.prepare(ref) for ref in job.refs)
+                outcome = generate_clutter_scene(objects, job.k, self.out, self.config)
+            else:
+                work = render_scene if job.render_only else generate_scene
+                outcome = work(self.prepare(job.ref), job.k, self.out, self.config)
         except Exception as e:
-            error = describe_error(e, job.ref.source)
-            outcome = SceneOutcome(job.ref.name, job.k, failure_status(e), error=error)
+            error = describe_error(e, job.source)
+            outcome = SceneOutcome(job.folder, job.k, failure_status(e), error=error)
             if outcome.status == BUG:
                 outcome.traceback = format_traceback(e)
         outcome.cpu_seconds = time.process_time() - cpu

@@ -42,6 +42,8 @@ NO_SURFACE = "no_surface"
 @dataclass(frozen=True)
 class GraspOutcome:
     """One grasp's outcome; ``judged`` False: its scene could not be judged (``reason`` says why).
+    ``object``: in a scene of several objects, the id (``_instances.png``, scene.json ``objects``) of
+    the object the trial lifted, None when it lifted none (and always in a one-object scene).
 
     The one outcome type of SGT: a report pairs each with its prediction by position."""
 
@@ -49,6 +51,7 @@ class GraspOutcome:
     reason: str
     lift: float = 0.0
     judged: bool = True
+    object: int | None = None
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ class LoadedScene:
 
     name: str
     record: SceneRecord
-    obj: PreparedObject
+    objects: tuple[PreparedObject, ...]
     depth: np.ndarray
     scene: Scene
     view: DepthView = field(init=False, repr=False, compare=False)
@@ -68,6 +71,11 @@ class LoadedScene:
     @property
     def width(self) -> int:
         return self.record.camera.width
+
+    @property
+    def obj(self) -> PreparedObject:
+        """The object of a one-object scene."""
+        return self.scene.obj
 
 
 def unjudged_reason(error: JacquardError) -> str:
@@ -94,20 +102,20 @@ def read_scene_record(scene: JacquardScene) -> SceneRecord:
 
 
 def load_scene(root: str | Path, scene: JacquardScene) -> LoadedScene:
-    """Record, rebuilt object, perfect depth and simulation of one scene, from the dataset folder alone.
+    """Record, rebuilt objects, perfect depth and simulation of one scene, from the dataset folder alone.
 
     Raises UnknownSceneError or SceneRebuildError (see :func:`read_scene_record`).
     """
     record = read_scene_record(scene)
     path = str(scene.path("scene"))
     try:
-        obj = record.rebuild_object(root, path)
+        objects = record.rebuild_objects(root, path)
         depth = scene.perfect_depth
     except SceneRebuildError:
         raise
     except JacquardError as e:
         raise SceneRebuildError(getattr(e, "path", path), getattr(e, "reason", str(e))) from e
-    return LoadedScene(scene.name, record, obj, depth, Scene.from_record(record, obj))
+    return LoadedScene(scene.name, record, objects, depth, Scene.from_record(record, objects))
 
 
 def judge_grasps(loaded: LoadedScene, grasps: Sequence[Grasp], resolution: int | None = None
@@ -131,7 +139,8 @@ def judge_grasps(loaded: LoadedScene, grasps: Sequence[Grasp], resolution: int |
     results = run_trials(scene.state, poses, physics=scene.physics, gripper=scene.gripper,
                          trial=scene.trial) if poses else []
     for i, r in zip(tried, results, strict=True):
-        outcomes[i] = GraspOutcome(r.success, r.reason.value, r.lift)
+        outcomes[i] = GraspOutcome(r.success, r.reason.value, r.lift,
+                                   object=None if r.lifted is None else r.lifted + 1)
     return outcomes  # type: ignore[return-value]
 
 

@@ -75,11 +75,14 @@ class SGTReport:
                 "unjudged_scenes": dict(sorted(self.unjudged_scenes.items()))}
 
     def write_csv(self, path: str | Path) -> None:
-        """One row per prediction; an unjudged row has ``judged`` 0 and empty ``success`` and ``lift``."""
-        lines = ["index,scene,x,y,theta,opening,jaw,judged,success,reason,lift"]
+        """One row per prediction; an unjudged row has ``judged`` 0 and empty ``success`` and ``lift``;
+        ``object`` is the id of the object lifted in a scene of several objects (else empty)."""
+        lines = ["index,scene,x,y,theta,opening,jaw,judged,success,reason,lift,object"]
         for p, o in self.rows():
             g = p.grasp
-            result = f"1,{int(o.success)},{o.reason},{o.lift:.5f}" if o.judged else f"0,,{o.reason},"
+            lifted = "" if o.object is None else str(o.object)
+            result = (f"1,{int(o.success)},{o.reason},{o.lift:.5f},{lifted}" if o.judged
+                      else f"0,,{o.reason},,")
             lines.append(f"{p.index},{p.scene},{g.x},{g.y},{g.theta},{g.opening},{g.jaw},{result}")
         write_text_atomic(path, "\n".join(lines) + "\n")
 

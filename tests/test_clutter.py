@@ -1,0 +1,138 @@
+"""Scenes of several objects: drawn, settled together, labelled by the same trials, written and judged."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jacquard.config.annotate import AnnotationConfig, SamplerConfig
+from jacquard.config.generate import ClutterConfig, GenerateConfig
+from jacquard.errors import DataError
+from jacquard.formats.jacquard import JacquardDataset
+from jacquard.generate import generate
+from jacquard.objects.source import resolve_objects
+from jacquard.pipeline.jobs import CLUTTER_FOLDER, clutter_objects, plan_jobs
+from jacquard.pipeline.settings import output_settings
+from jacquard.scene import SceneRecord
+from jacquard.sgt.predictions import Prediction
+from jacquard.sgt.report import evaluate_sgt
+from tests.conftest import peer_load
+
+OBJECTS = "builtin:4"
+
+
+def clutter_config(**kw) -> GenerateConfig:
+    return GenerateConfig(resolution=128, scenes_per_object=1, seed=0, render={"enabled": False},
+                          annotation=AnnotationConfig(sampler=SamplerConfig(candidates=60)),
+                          clutter=ClutterConfig(objects_per_scene=3), **kw)
+
+
+@pytest.fixture(scope="module")
+def cluttered(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("clutter") / "data"
+    summary = generate(OBJECTS, out, clutter_config())
+    assert summary.ok >= 3, [(s.k, s.status, s.error) for s in summary.scenes]
+    return out
+
+
+def files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted((root / CLUTTER_FOLDER).iterdir())}
+
+
+def test_objects_per_scene_parses_a_count_or_a_range_and_refuses_nonsense():
+    assert ClutterConfig(objects_per_scene="3").objects_per_scene == (3, 3)
+    assert ClutterConfig(objects_per_scene="2-5").objects_per_scene == (2, 5)
+    assert not ClutterConfig().enabled and ClutterConfig(objects_per_scene=2).enabled
+    for bad in ("0", "5-2", "a", "1-2-3"):
+        with pytest.raises(ValueError, match="objects per scene"):
+            ClutterConfig(objects_per_scene=bad)
+    with pytest.raises(DataError, match="geometry-only"):  # RGB and stereo of clutter: not yet
+        GenerateConfig.load(None, {"clutter": {"objects_per_scene": "3"}})
+
+
+def test_one_object_per_scene_keeps_the_settings_of_datasets_made_before_clutter():
+    assert "clutter" not in output_settings("builtin", GenerateConfig())
+    assert output_settings("builtin", clutter_config())["clutter"]["objects_per_scene"] == [3, 3]
+
+
+def test_scene_objects_are_drawn_by_the_scene_seed_without_repetition():
+    refs = resolve_objects("builtin:6", seed=0)
+    config = ClutterConfig(objects_per_scene="2-4")
+    draws = [clutter_objects(refs, k, 0, config) for k in range(20)]
+    assert draws == [clutter_objects(refs, k, 0, config) for k in range(20)]
+    assert all(2 <= len(d) <= 4 and len({r.name for r in d}) == len(d) for d in draws)
+    assert {len(d) for d in draws} == {2, 3, 4}
+    jobs = plan_jobs(refs, 2, clutter=config)
+    assert [j.k for j in jobs] == list(range(12)) and {j.folder for j in jobs} == {CLUTTER_FOLDER}
+    shards = [plan_jobs(refs, 2, (i, 3), clutter=config) for i in range(3)]
+    assert sorted(j.name for s in shards for j in s) == sorted(j.name for j in jobs)
+    assert [j.refs for j in jobs] == [tuple(clutter_objects(refs, j.k, 0, config)) for j in jobs]
+
+
+def test_a_cluttered_scene_is_written_with_its_objects_instances_and_the_object_each_grasp_lifted(cluttered):
+    scenes = list(JacquardDataset(cluttered))
+    assert scenes and all(s.obj_id == CLUTTER_FOLDER for s in scenes)
+    hashes = set()
+    for s in scenes:
+        info = s.scene_info
+        record = SceneRecord.from_dict(info)
+        assert info["version"] == 3 and "object" not in info and record.clutter
+        assert [o["id"] for o in info["objects"]] == [1, 2, 3]
+        instances = s.instances
+        assert instances.dtype == np.uint16 and set(np.unique(instances)) <= {0, 1, 2, 3}
+        assert np.array_equal(instances > 0, s.mask)  # the mask is the union of the objects
+        lifted = [g["object"] for g in info["grasps"]]
+        assert len(lifted) == len(s.grasps) and set(lifted) <= {1, 2, 3}
+        stats = info["stats"]
+        assert sum(stats["positions_by_object"]) == stats["positions"]
+        assert sum(stats["rows_by_object"]) == len(s.grasps)
+        assert [lifted.count(i + 1) for i in range(3)] == stats["rows_by_object"]
+        drops = info["settling"]["drops"]
+        assert len(drops) == len(info["settling"]["stages"]) == 3 and info["settling"]["redraws"] >= 0
+        hashes |= {o["object"]["hull_hash"] for o in info["objects"]}
+    stored = {p.parent.name for p in (cluttered / "objects").rglob("*") if p.is_file()}
+    assert len(stored) == len(hashes)  # every object of the dataset stored once
+
+
+def test_peers_loaders_read_a_cluttered_dataset(cluttered):
+    loaded = peer_load(cluttered)
+    assert len(loaded) == len(list(JacquardDataset(cluttered)))
+    for item in loaded:
+        assert item["perfect_depth.tiff"] is not None and item["mask.png"] is not None
+        assert item["grasps"] and all(len(g) == 5 for g in item["grasps"])
+
+
+def test_a_cluttered_scene_is_the_same_on_any_number_of_workers(cluttered, tmp_path):
+    again = tmp_path / "again"
+    generate(OBJECTS, again, clutter_config(), workers=2)
+    assert files(again) == files(cluttered)
+
+
+def test_sgt_rebuilds_every_object_of_a_moved_cluttered_dataset_and_names_the_one_lifted(cluttered, tmp_path):
+    moved = tmp_path / "moved"
+    shutil.copytree(cluttered, moved)
+    predictions, lifted = [], []
+    for s in JacquardDataset(moved):
+        records = s.scene_info["grasps"]
+        for g, rec in zip(s.grasps, records, strict=True):
+            predictions.append(Prediction(s.name, g, len(predictions)))
+            lifted.append(rec["object"])
+    report = evaluate_sgt(moved, predictions)
+    assert [o.success for o in report.outcomes] == [True] * len(predictions)
+    assert [o.object for o in report.outcomes] == lifted
+    out = tmp_path / "outcomes.csv"
+    report.write_csv(out)
+    rows = out.read_text().splitlines()
+    assert rows[0].endswith(",object") and rows[1].split(",")[-1] == str(lifted[0])
+
+
+def test_a_scene_record_of_clutter_must_number_its_objects(cluttered):
+    scene = next(iter(JacquardDataset(cluttered)))
+    info = json.loads(json.dumps(scene.scene_info))
+    info["objects"][0]["id"] = 7
+    with pytest.raises(DataError, match="ids 1, 2"):
+        SceneRecord.from_dict(info)
