@@ -143,8 +143,8 @@ def explain(loaded: LoadedScene, grasp: Grasp) -> str:
     scene = loaded.scene
     pose = trial_pose(loaded.view, grasp, scene.trial)
     jaw = snap_jaw(pose.jaw, tuple(sorted(scene.gripper.jaw_sizes)))
-    sim = simulator_for(scene.state.obj, jaw, scene.physics, scene.gripper, scene.trial)
-    e = sim.precheck.explain(scene.state.pose, sim.plan(pose))
+    sim = simulator_for(scene.objects, jaw, scene.physics, scene.gripper, scene.trial)
+    e = sim.precheck.explain(scene.poses, sim.plan(pose))
     if e["outcome"] is None:
         return "none"
     depth = e["penetration"] * 1000
@@ -252,7 +252,7 @@ def main() -> None:
         pick = rng.permutation(len(grasps))[: args.labels_per_scene]
         labels = [grasps[i] for i in sorted(pick)]
         labels_total += len(labels)
-        band = size_band(float(loaded.obj.extents.max()))
+        band = size_band(max(float(o.extents.max()) for o in loaded.objects))  # clutter: the largest
         band_objects.setdefault(band, set()).add(scene.name.split("_", 1)[1])
         for which in sets:
             one = Tally()

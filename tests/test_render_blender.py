@@ -87,8 +87,8 @@ def box_scene(base: SceneRecord, size=(0.10, 0.16, 0.06), xy=(0.02, -0.03)):
         com=np.zeros(3), inertia=np.eye(3) * 1e-4, hull_hash="known-box",
         extra={"ref": ObjectRef("builtin", "known-box").to_dict(), "longest_side": max(size)})
     pose = ObjectPose(np.array([xy[0], xy[1], size[2] / 2]), IDENTITY)
-    record = dataclasses.replace(base, name="0_known-box", pose=pose,
-                                 object={**base.object, "ref": obj.extra["ref"]})
+    record = dataclasses.replace(base, name="0_known-box", poses=[pose],
+                                 objects=[{**base.object, "ref": obj.extra["ref"]}])
     return record, obj
 
 
@@ -328,8 +328,8 @@ def _file_scene(base: SceneRecord, path: Path):
     obj = prepare_object(ref, longest_side=0.12)
     lowest = obj.mesh_vertices[:, 2].min()
     record = dataclasses.replace(base, name=f"0_{path.stem}",
-                                 pose=ObjectPose(np.array([0.0, 0.0, -lowest]), IDENTITY),
-                                 object={**base.object, "ref": ref.to_dict()})
+                                 poses=[ObjectPose(np.array([0.0, 0.0, -lowest]), IDENTITY)],
+                                 objects=[{**base.object, "ref": ref.to_dict()}])
     return record, obj
 
 

@@ -105,7 +105,7 @@ def test_a_scene_without_any_position_draws_no_more(box_scene: Scene, monkeypatc
     """Every trial fails: the whole first draw is tried, then the scene is taken as ungraspable."""
 
     def fail(state, poses, **kwargs):
-        return [SimpleNamespace(success=False, reason=SimpleNamespace(value="missed"), steps=1)
+        return [SimpleNamespace(success=False, reason=SimpleNamespace(value="missed"), steps=1, lifted=None)
                 for _ in poses]
 
     monkeypatch.setattr(annotate_module, "run_trials", fail)

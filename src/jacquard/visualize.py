@@ -60,6 +60,20 @@ def grasp_colour(index: int) -> tuple[tuple[int, int, int], tuple[int, int, int]
     return bright, dark  # type: ignore[return-value]
 
 
+def object_colour(object_id: int) -> tuple[int, int, int]:
+    """The colour of a cluttered scene's object (its id in ``_instances.png``), for its grasps and
+    its pixels alike."""
+    return grasp_colour(object_id)[0]
+
+
+def instances_image(instances: np.ndarray) -> np.ndarray:
+    """The instance mask in colour: each object in :func:`object_colour`, the table black."""
+    out = np.zeros((*instances.shape, 3), np.uint8)
+    for i in np.unique(instances[instances > 0]):
+        out[instances == i] = object_colour(int(i))
+    return out
+
+
 def outcome_colour(word: str) -> tuple[int, int, int]:
     """The colour of a grasp by its outcome word: ``ok`` green, ``fail`` red, anything else yellow."""
     return OUTCOME_COLOURS.get(word, UNKNOWN_COLOUR)
@@ -129,18 +143,34 @@ def base_image(scene: JacquardScene) -> tuple[np.ndarray | None, str]:
     return colorize(-height, lo=-max(float(height.max()), 1e-3), hi=0.0), "height"
 
 
+def lifted_objects(scene: JacquardScene) -> list[int] | None:
+    """Per row of ``grasps.txt``, the id of the object it lifted (a cluttered scene), else None."""
+    if not (scene.has("instances") and scene.has("scene")):
+        return None
+    records = scene.scene_info.get("grasps", [])
+    return [int(r.get("object", 0)) for r in records] if len(records) == len(scene.grasps) else None
+
+
 def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) -> Image.Image:
-    """One row: RGB + grasps | perfect depth | stereo depth | mask (missing parts greyed)."""
+    """One row: RGB + grasps | perfect depth | stereo depth | mask (missing parts greyed).
+
+    A cluttered scene's grasps are drawn in the colour of the object each lifted, and its mask panel
+    shows the instances in the same colours."""
     depth = scene.perfect_depth if scene.has("perfect_depth") else None
     grasps = scene.grasps if scene.has("grasps") else []
-    if not all_jaws:
-        grasps = [grp.grasps()[0] for grp in group_grasps(grasps)]  # the 2 cm row of each position
+    lifted = lifted_objects(scene)
+    if not all_jaws:  # the 2 cm row of each position (the first row of its group)
+        firsts = np.cumsum([0, *(len(grp.jaws) for grp in group_grasps(grasps))])[:-1]
+        grasps = [grasps[i] for i in firsts]
+        lifted = None if lifted is None else [lifted[i] for i in firsts]
+    colours = None if lifted is None else [object_colour(o) for o in lifted]
     base, base_name = base_image(scene)
     lo = hi = None
     if depth is not None:
         lo, hi = float(depth.min()), float(depth.max())
     panels = [
-        panel(draw_grasps(base, grasps) if base is not None else None, size,
+        panel(draw_grasps(base, grasps, colours=colours, outline=None if colours is None else (0, 0, 0))
+              if base is not None else None, size,
                f"{scene.name}  {base_name} + {len(grasps)} grasps"),
         panel(colorize(depth, lo=lo, hi=hi) if depth is not None else None, size, "perfect depth"),
     ]
@@ -150,8 +180,11 @@ def scene_panels(scene: JacquardScene, size: int = 512, all_jaws: bool = False) 
                              "stereo depth (black: invalid)"))
     else:
         panels.append(panel(None, size, "stereo depth"))
-    mask = (scene.mask.astype(np.uint8) * 255) if scene.has("mask") else None
-    panels.append(panel(mask, size, "mask"))
+    if scene.has("instances"):
+        panels.append(panel(instances_image(scene.instances), size, "objects (instances)"))
+    else:
+        mask = (scene.mask.astype(np.uint8) * 255) if scene.has("mask") else None
+        panels.append(panel(mask, size, "mask"))
     row = Image.new("RGB", (size * len(panels), size))
     for i, p in enumerate(panels):
         row.paste(p, (i * size, 0))
