@@ -50,8 +50,8 @@ def test_objects_per_scene_parses_a_count_or_a_range_and_refuses_nonsense():
     for bad in ("0", "5-2", "a", "1-2-3"):
         with pytest.raises(ValueError, match="objects per scene"):
             ClutterConfig(objects_per_scene=bad)
-    with pytest.raises(DataError, match="geometry-only"):  # RGB and stereo of clutter: not yet
-        GenerateConfig.load(None, {"clutter": {"objects_per_scene": "3"}})
+    with pytest.raises(DataError, match="objects per scene"):
+        GenerateConfig.load(None, {"clutter": {"objects_per_scene": "three"}})
 
 
 def test_one_object_per_scene_keeps_the_settings_of_datasets_made_before_clutter():
@@ -136,3 +136,42 @@ def test_a_scene_record_of_clutter_must_number_its_objects(cluttered):
     info["objects"][0]["id"] = 7
     with pytest.raises(DataError, match="ids 1, 2"):
         SceneRecord.from_dict(info)
+
+
+def test_the_service_judges_a_cluttered_scene_with_every_object(cluttered, tmp_path):
+    from fastapi.testclient import TestClient
+
+    from jacquard.service.app import create_app
+    from jacquard.service.settings import ServiceSettings
+    from tests.service_helpers import LOOPBACK
+
+    scene = next(iter(JacquardDataset(cluttered)))
+    labels = scene.grasps[:20]
+    lifted = [r["object"] for r in scene.scene_info["grasps"][:20]]
+    settings = ServiceSettings(dataset=cluttered, db=tmp_path / "jobs.sqlite", workers=1)
+    with TestClient(create_app(settings), base_url=LOOPBACK) as client:
+        r = client.post("/api/v1/trials", json={"scene": scene.name,
+                                                "grasps": [list(g.as_tuple()) for g in labels]})
+    assert r.status_code == 200, r.text
+    outcomes = r.json()["outcomes"]
+    assert [o["success"] for o in outcomes] == [True] * len(labels)
+    assert [o["object"] for o in outcomes] == lifted
+
+
+def test_a_cluttered_geometry_only_dataset_is_rendered_in_place_with_every_object(cluttered, tmp_path):
+    rendered = tmp_path / "rendered"
+    shutil.copytree(cluttered, rendered)
+    before = files(rendered)
+    config = clutter_config().model_copy(update={"render": GenerateConfig().render.model_copy(
+        update={"blender": GenerateConfig().render.blender.model_copy(update={"samples": 2})})})
+    summary = generate(OBJECTS, rendered, config)
+    assert summary.ok == len(list(JacquardDataset(cluttered)))
+    assert all(s.skipped for s in summary.failed)  # no new failure
+    after = files(rendered)
+    assert {k: v for k, v in after.items() if k in before} == before  # labels, depth, masks kept
+    for s in JacquardDataset(rendered):
+        rgb, instances = s.rgb.astype(float), s.instances
+        assert s.stereo_depth.shape == instances.shape
+        table = rgb[instances == 0].mean(axis=0)
+        for i in np.unique(instances[instances > 0]):  # every object drawn where it lies
+            assert np.abs(rgb[instances == i].mean(axis=0) - table).max() > 3, (s.name, i)

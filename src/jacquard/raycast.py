@@ -12,6 +12,8 @@ then recomputed in float64 from that triangle's plane, so it does not carry Embr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import trimesh
 
@@ -119,6 +121,19 @@ class MeshRaycaster:
         origin = rotation.T @ (camera.position - translation)
         depth, _ = self.intersect(origin, directions)
         return depth.reshape(camera.height, camera.width)
+
+
+def world_mesh(parts: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray | tuple[np.ndarray, np.ndarray]]]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh in the world frame from several ``(vertices, faces, pose)`` (a cluttered scene's
+    objects, for what casts rays at all of them at once: the IR pair)."""
+    vertices, faces, offset = [], [], 0
+    for v, f, pose in parts:
+        t = pose_matrix(pose)
+        vertices.append(np.asarray(v, dtype=float) @ t[:3, :3].T + t[:3, 3])
+        faces.append(np.asarray(f) + offset)
+        offset += len(v)
+    return np.concatenate(vertices), np.concatenate(faces)
 
 
 def raycast_depth_mask(

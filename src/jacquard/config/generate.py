@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from jacquard.config.annotate import AnnotationConfig
 from jacquard.config.objects import ObjectConfig
@@ -76,14 +76,6 @@ class GenerateConfig(BaseModel):
     annotation: AnnotationConfig = Field(default_factory=AnnotationConfig)
     render: RenderSettings = Field(default_factory=RenderSettings)
     clutter: ClutterConfig = Field(default_factory=ClutterConfig)
-
-    @model_validator(mode="after")
-    def _clutter_is_geometry_only(self) -> GenerateConfig:
-        if self.clutter.enabled and self.render.enabled:
-            raise ValueError("scenes of several objects are geometry-only in this version "
-                             "(render.enabled = false, --no-render): their RGB and stereo depth are not "
-                             "rendered yet")
-        return self
 
     @classmethod
     def load(cls, path: str | Path | None = None, overrides: dict | None = None) -> GenerateConfig:

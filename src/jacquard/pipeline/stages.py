@@ -151,14 +151,17 @@ def label_and_write(scene: Scene, folder: str, k: int, out: Path, config: Genera
     return outcome
 
 
-def render_scene(obj: PreparedObject, k: int, out: Path, config: GenerateConfig) -> SceneOutcome:
-    """Add RGB and stereo depth to scene ``k``, labelled in ``out`` by a geometry-only run.
+def render_scene(obj: PreparedObject | tuple[PreparedObject, ...], k: int, out: Path, config: GenerateConfig,
+                 folder: str | None = None) -> SceneOutcome:
+    """Add RGB and stereo depth to scene ``k`` (of ``obj``, or of the objects of the cluttered scene
+    in ``folder``), labelled in ``out`` by a geometry-only run.
 
     What a geometry-only dataset generated again with rendering on does to its existing scenes:
     the in-place path of ``jacquard render`` (:func:`jacquard.render.rerender.rerender_scene`) with
-    this run's object and render settings; grasps, depth, mask and scene.json stay as they are.
+    this run's objects and render settings; grasps, depth, mask and scene.json stay as they are.
     """
-    scene_json = out / obj.name / f"{scene_name(k, obj.name)}_{SCENE_FILES['scene']}"
+    folder = folder or (obj.name if isinstance(obj, PreparedObject) else obj[0].name)
+    scene_json = out / folder / f"{scene_name(k, folder)}_{SCENE_FILES['scene']}"
     timing: dict[str, float] = {}
     rerender_scene(scene_json, config.render, obj=obj, timing=timing)
-    return outcome_from_scene_json(obj.name, k, scene_json, seconds=timing)
+    return outcome_from_scene_json(folder, k, scene_json, seconds=timing)

@@ -93,7 +93,10 @@ class Worker:
         try:
             if job.clutter:
                 objects = tuple(self.prepare(ref) for ref in job.refs)
-                outcome = generate_clutter_scene(objects, job.k, self.out, self.config)
+                if job.render_only:
+                    outcome = render_scene(objects, job.k, self.out, self.config, job.folder)
+                else:
+                    outcome = generate_clutter_scene(objects, job.k, self.out, self.config)
             else:
                 work = render_scene if job.render_only else generate_scene
                 outcome = work(self.prepare(job.ref), job.k, self.out, self.config)

@@ -29,7 +29,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -48,7 +48,7 @@ from jacquard.render import materials as looks
 from jacquard.render.rig import dot_pattern, ir_cameras, projector_pose
 from jacquard.render.table import TABLE_TILE_M, linear_to_srgb8, table_texture
 from jacquard.scene import SceneRecord
-from jacquard.seeds import recorded_seed
+from jacquard.seeds import derive_seed, recorded_seed
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +69,19 @@ class UnrenderableScene(ValueError):
 # code and propagates as itself, so the run stops on it (``pipeline.failures``) instead of failing
 # every scene with a RenderError.
 RENDER_FAILURES = (RuntimeError, OSError, UnrenderableScene)
+
+
+@dataclass
+class _Slot:
+    """One object of the Blender scene: its Blender object, the materials and images made for it,
+    and which prepared object (``key``) and drawn fallback material it shows now."""
+
+    object: Any
+    materials: list[Any] = field(default_factory=list)
+    images: list[Any] = field(default_factory=list)
+    key: tuple | None = None
+    visual: VisualMesh | None = None
+    drawn: Any = None
 
 
 class RenderError(JacquardError):
@@ -261,9 +274,7 @@ class BlenderRenderer:
         self._tmp = Path(tempfile.mkdtemp(prefix="jacquard-blender-", dir=_fast_tmp()))
         self._log = self._tmp / "blender.log"
         self._closed = False
-        self._object_key: tuple | None = None
-        self._visual: VisualMesh | None = None
-        self._drawn: looks.DrawnMaterial | None = None
+        self._slots: list[_Slot] = []
         self._pattern_key: str | None = None
         atexit.register(self.close)
         with self._blender_output():
@@ -298,16 +309,17 @@ class BlenderRenderer:
             raise RenderError(scene, "this BlenderRenderer is closed (a newer one replaced it?)")
 
     # --- public rendering -------------------------------------------------------------------------
-    def render(self, record: SceneRecord, obj: PreparedObject,
+    def render(self, record: SceneRecord, obj: PreparedObject | Sequence[PreparedObject],
                resolution: int | None = None, samples: int | None = None) -> RenderResult:
-        """RGB (denoised), planar depth and object mask of a scene, at ``resolution`` px if given."""
+        """RGB (denoised), planar depth and object mask (all objects) of a scene, at ``resolution`` px
+        if given. ``obj``: the scene's object, or its objects in the record's order."""
         self._check_open(record.name)
         seconds: dict[str, float] = {}
         try:
             t0 = time.perf_counter()
             camera = _camera_at(record.camera, resolution)
             look = looks.draw_look(render_seed(record))
-            self._set_object(record, obj, look)
+            self._set_objects(record, obj, look)
             self._set_camera(camera)
             self._set_rgb_state(record, look, samples or self.config.samples)
             seconds["sync"] = time.perf_counter() - t0
@@ -324,7 +336,7 @@ class BlenderRenderer:
             seconds=seconds,
         )
 
-    def render_ir(self, record: SceneRecord, obj: PreparedObject,
+    def render_ir(self, record: SceneRecord, obj: PreparedObject | Sequence[PreparedObject],
                   cameras: tuple[Camera, Camera], projector_position: np.ndarray,
                   projector_rotation: np.ndarray, pattern: np.ndarray, fov_deg: float, power: float,
                   samples: int = 4, ambient: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -343,7 +355,7 @@ class BlenderRenderer:
         self._check_open(record.name)
         try:
             look = looks.draw_look(render_seed(record))
-            self._set_object(record, obj, look)
+            self._set_objects(record, obj, look)
             self._set_ir_state(record, projector_position, projector_rotation, pattern, fov_deg, power,
                                samples, ambient)
             images = []
@@ -356,7 +368,7 @@ class BlenderRenderer:
             raise RenderError(record.name, f"IR: {type(exc).__name__}: {exc}") from exc
         return images[0], images[1]
 
-    def render_ir_pair(self, record: SceneRecord, obj: PreparedObject,
+    def render_ir_pair(self, record: SceneRecord, obj: PreparedObject | Sequence[PreparedObject],
                        stereo: StereoConfig | None = None, pattern: np.ndarray | None = None,
                        resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`render_ir` with the rig of ``stereo`` around the scene camera (pattern seed 0)."""
@@ -424,10 +436,7 @@ class BlenderRenderer:
         plane_mesh.materials.append(self._plane_material)
         self._plane = self._link(bpy.data.objects.new("table", plane_mesh))
 
-        self._object = self._link(bpy.data.objects.new("object", bpy.data.meshes.new("object")))
-        self._object.pass_index = OBJECT_PASS_INDEX
-        self._object_materials: list[Any] = []
-        self._object_images: list[Any] = []
+        self._add_slot()
 
         cam = bpy.data.cameras.new("camera")
         cam.clip_start, cam.clip_end = 0.01, 100.0
@@ -479,26 +488,53 @@ class BlenderRenderer:
         return "CPU"
 
     # --- per scene --------------------------------------------------------------------------------
-    def _set_object(self, record: SceneRecord, obj: PreparedObject, look: looks.SceneLook) -> None:
-        """Swap in the object's mesh when the object changed; materials and pose every scene."""
-        key = (obj.name, obj.source, obj.hull_hash, float(obj.extra.get("longest_side", 0.0)))
-        if key != self._object_key:
-            self._object_key = None
-            ref = ObjectRef.from_dict(obj.extra.get("ref") or record.object["ref"])
-            self._visual = visual_mesh(ref, obj)
-            self._drawn = None
-            self._load_object(self._visual)
-            self._object_key = key
-        assert self._visual is not None
-        if look.material != self._drawn:  # rebuilt shaders cost a recompile: only when they change
-            for material, surface in zip(self._object_materials, self._visual.materials, strict=True):
-                if surface.fallback:
-                    looks.build_drawn_material(material, look.material)
-            self._drawn = look.material
-        self._object.matrix_world = _matrix(pose_matrix((record.pose.position, record.pose.quaternion)))
+    def _add_slot(self) -> _Slot:
+        """A new (empty) object of the scene; every object has the mask's pass index."""
+        bpy = self._bpy
+        name = "object" if not self._slots else f"object-{len(self._slots)}"
+        slot = _Slot(self._link(bpy.data.objects.new(name, bpy.data.meshes.new(name))))
+        slot.object.pass_index = OBJECT_PASS_INDEX
+        self._slots.append(slot)
+        return slot
 
-    def _load_object(self, visual: VisualMesh) -> None:
-        """The new object's mesh, materials and textures, in place of the old one's.
+    def _set_objects(self, record: SceneRecord, objects: PreparedObject | Sequence[PreparedObject],
+                     look: looks.SceneLook) -> None:
+        """The scene's objects at their recorded poses, one slot each (slots left over are hidden).
+        The first object's fallback material is the scene look's; another's is drawn from the
+        scene's render seed and its index."""
+        objects = (objects,) if isinstance(objects, PreparedObject) else tuple(objects)
+        while len(self._slots) < len(objects):
+            self._add_slot()
+        for i, (slot, obj, entry, pose) in enumerate(zip(self._slots, objects, record.objects, record.poses,
+                                                         strict=False)):
+            drawn = look.material if i == 0 else looks.draw_look(
+                derive_seed(render_seed(record), "object", i)).material
+            self._set_object(slot, entry, obj, drawn)
+            slot.object.matrix_world = _matrix(pose_matrix((pose.position, pose.quaternion)))
+            slot.object.hide_render = False
+        for slot in self._slots[len(objects):]:
+            slot.object.hide_render = True
+
+    def _set_object(self, slot: _Slot, entry: dict, obj: PreparedObject, drawn: Any) -> None:
+        """Swap the object's mesh into its slot when the slot showed another; its fallback
+        material when that changed."""
+        key = (obj.name, obj.source, obj.hull_hash, float(obj.extra.get("longest_side", 0.0)))
+        if key != slot.key:
+            slot.key = None
+            ref = ObjectRef.from_dict(obj.extra.get("ref") or entry["ref"])
+            slot.visual = visual_mesh(ref, obj)
+            slot.drawn = None
+            self._load_object(slot, slot.visual)
+            slot.key = key
+        assert slot.visual is not None
+        if drawn != slot.drawn:  # rebuilt shaders cost a recompile: only when they change
+            for material, surface in zip(slot.materials, slot.visual.materials, strict=True):
+                if surface.fallback:
+                    looks.build_drawn_material(material, drawn)
+            slot.drawn = drawn
+
+    def _load_object(self, slot: _Slot, visual: VisualMesh) -> None:
+        """The new object's mesh, materials and textures, in place of the slot's old one's.
 
         Cycles' persistent data knows an image by its datablock's address, and a new texture is
         often allocated where an earlier object's was freed: it would be taken for that one and the
@@ -507,24 +543,25 @@ class BlenderRenderer:
         bpy = self._bpy
         self._scene.render.use_persistent_data = False
         self._scene.render.use_persistent_data = True
-        for old in self._object_materials:
+        for old in slot.materials:
             bpy.data.materials.remove(old)
-        for old in self._object_images:
+        for old in slot.images:
             bpy.data.images.remove(old)
-        self._object_materials, self._object_images = [], []
-        old_mesh = self._object.data
-        self._object.data = _make_mesh(bpy, visual)
+        slot.materials, slot.images = [], []
+        old_mesh = slot.object.data
+        slot.object.data = _make_mesh(bpy, visual)
         bpy.data.meshes.remove(old_mesh)
+        prefix = slot.object.name
         for i, surface in enumerate(visual.materials):
-            material = bpy.data.materials.new(f"object-{i}")
+            material = bpy.data.materials.new(f"{prefix}-{i}")
             if not surface.fallback:
                 image = None
                 if surface.image is not None:
-                    image = _make_image(bpy, f"object-{i}", surface.image)
-                    self._object_images.append(image)
+                    image = _make_image(bpy, f"{prefix}-{i}", surface.image)
+                    slot.images.append(image)
                 looks.build_surface_material(material, surface, image, "UVMap", "Col")
-            self._object.data.materials.append(material)
-            self._object_materials.append(material)
+            slot.object.data.materials.append(material)
+            slot.materials.append(material)
 
     def _set_camera(self, camera: Camera) -> None:
         b = blender_camera(camera)

@@ -32,10 +32,10 @@ def render_images(scene: Scene, settings: RenderSettings, timing: dict[str, floa
     parts. The scene needs its record (what the renderer reads)."""
     if scene.record is None:
         raise ValueError("render_images: the scene has no record yet")
-    record, obj, mask = scene.record, scene.obj, scene.mask
+    record, objects, mask = scene.record, scene.objects, scene.mask
     renderer = shared_renderer(settings.blender)
     t0 = time.perf_counter()
-    result = renderer.render(record, obj)
+    result = renderer.render(record, objects)
     timing["render_rgb"] = time.perf_counter() - t0
     union = np.logical_or(result.mask, mask).sum()
     iou = np.logical_and(result.mask, mask).sum() / union if union else 1.0
@@ -45,6 +45,7 @@ def render_images(scene: Scene, settings: RenderSettings, timing: dict[str, floa
     t0 = time.perf_counter()
     ir = "raycast" if settings.ir == "raycast" else (
         lambda rec, o, stereo: renderer.render_ir_pair(rec, o, stereo))
-    stereo = render_stereo_depth(record, obj, settings.stereo, ir, raycaster=scene.raycaster)
+    stereo = render_stereo_depth(record, objects, settings.stereo, ir,
+                                 raycaster=None if scene.cluttered else scene.raycaster)
     timing["stereo"] = time.perf_counter() - t0
     return {"rgb": result.rgb, "stereo_depth": stereo}

@@ -30,12 +30,13 @@ from jacquard.store import copy_object
 
 
 def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None = None,
-                   resolution: int | None = None, *, obj: PreparedObject | None = None,
+                   resolution: int | None = None, *,
+                   obj: PreparedObject | tuple[PreparedObject, ...] | None = None,
                    timing: dict[str, float] | None = None) -> Path:
     """Render one scene again; returns the prefix of the written scene. ``settings``: RenderSettings.
 
-    ``obj`` is the scene's object when the caller has it prepared already (generation completing a
-    geometry-only dataset); else it is rebuilt from the scene record. ``timing`` receives the
+    ``obj`` is the scene's object (or objects) when the caller has it prepared already (generation
+    completing a geometry-only dataset); else it is rebuilt from the scene record. ``timing`` receives the
     seconds of the render stages.
     """
 
@@ -43,7 +44,7 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
     record = SceneRecord.from_dict(files.scene_info, str(files.path("scene")))
     source_root = files.folder.parent
     if obj is None:
-        obj = record.rebuild_object(source_root, str(files.path("scene")))
+        obj = record.rebuild_objects(source_root, str(files.path("scene")))
     width = record.camera.width
     resolution = resolution or width
     same_size = resolution == width
@@ -62,9 +63,10 @@ def rerender_scene(scene_json: str | Path, settings, out_root: str | Path | None
     images = render_images(scene, settings, {} if timing is None else timing)
     if same_size and root.resolve() == files.folder.parent.resolve():  # in place: the rest is unchanged
         return write_scene(root, files.obj_id, files.k, **images).prefix
-    if record.stored is not None:  # the other root gets the object too: it stays self-contained
-        copy_object(source_root, record.stored, root)
+    instances = scene.instances if record.clutter else None
+    for stored in record.stored_objects:  # the other root gets the objects too: it stays self-contained
+        copy_object(source_root, stored, root)
     written = write_scene(root, files.obj_id, files.k, perfect_depth=scene.depth, mask=scene.mask,
-                          grasps=grasps,
+                          grasps=grasps, instances=instances,
                           scene_info=json.loads(json.dumps(record.to_dict())), **images)
     return written.prefix

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import cv2
@@ -33,13 +33,13 @@ import numpy as np
 from jacquard.camera import Camera
 from jacquard.config.render import SGMConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID
-from jacquard.raycast import MeshRaycaster, pose_matrix
+from jacquard.objects.types import PreparedObject
+from jacquard.raycast import MeshRaycaster, pose_matrix, world_mesh
 from jacquard.render.ir_raycast import render_ir_pair
 from jacquard.render.rig import ir_cameras
 from jacquard.seeds import recorded_seed
 
 if TYPE_CHECKING:
-    from jacquard.objects.types import PreparedObject
     from jacquard.scene import SceneRecord
 
 __all__ = [
@@ -310,22 +310,32 @@ def stereo_seed(record: SceneRecord) -> int:
     return recorded_seed(record.seeds, record.name, "stereo")
 
 
-def render_stereo_depth(record: SceneRecord, obj: PreparedObject, config: StereoConfig | None = None,
-                        renderer: str | IRPairRenderer = "raycast", *,
+def render_stereo_depth(record: SceneRecord, obj: PreparedObject | Sequence[PreparedObject],
+                        config: StereoConfig | None = None, renderer: str | IRPairRenderer = "raycast", *,
                         raycaster: MeshRaycaster | None = None, seed: int | None = None,
                         timings: dict[str, float] | None = None) -> np.ndarray:
     """The scene's stereo depth (RGB pixel grid, float32, invalid = -1.0).
 
-    ``renderer``: ``"raycast"`` (:func:`~jacquard.render.ir_raycast.render_ir_pair`), or a callable
-    ``(record, obj, config) -> (left, right)`` that renders the pair another way (Blender). Pass the
-    object's ``raycaster`` to reuse its BVH. ``seed`` (default :func:`stereo_seed`) draws the noise.
-    ``timings`` receives seconds for ``ir``, ``sgm`` and ``register``.
+    ``obj``: the scene's object, or its objects in the record's order (rays are then cast at all of
+    them as one mesh in the world frame). ``renderer``: ``"raycast"``
+    (:func:`~jacquard.render.ir_raycast.render_ir_pair`), or a callable ``(record, obj, config) ->
+    (left, right)`` that renders the pair another way (Blender). Pass the object's ``raycaster`` (one
+    object) to reuse its BVH. ``seed`` (default :func:`stereo_seed`) draws the noise. ``timings``
+    receives seconds for ``ir``, ``sgm`` and ``register``.
     """
     config = config or StereoConfig()
-    pose = (record.pose.position, record.pose.quaternion)
+    objects = (obj,) if isinstance(obj, PreparedObject) else tuple(obj)
+    if len(objects) == 1:
+        first = record.poses[0]
+        pose: tuple[np.ndarray, np.ndarray] | None = (first.position, first.quaternion)
+        mesh = (objects[0].mesh_vertices, objects[0].mesh_faces)
+    else:
+        pose, raycaster = None, None
+        mesh = world_mesh([(o.mesh_vertices, o.mesh_faces, (p.position, p.quaternion))
+                           for o, p in zip(objects, record.poses, strict=True)])
     t0 = time.perf_counter()
     if renderer == "raycast":
-        raycaster = raycaster or MeshRaycaster(obj.mesh_vertices, obj.mesh_faces)
+        raycaster = raycaster or MeshRaycaster(*mesh)
         seed = stereo_seed(record) if seed is None else seed
         left, right = render_ir_pair(record.camera, config, raycaster, pose, seed=seed)
     elif callable(renderer):
@@ -335,6 +345,6 @@ def render_stereo_depth(record: SceneRecord, obj: PreparedObject, config: Stereo
     if timings is not None:
         timings["ir"] = time.perf_counter() - t0
     transform = pose_matrix(pose)
-    vertices = obj.mesh_vertices @ transform[:3, :3].T + transform[:3, 3]
+    vertices = mesh[0] @ transform[:3, :3].T + transform[:3, 3]
     depth_range = scene_depth_range(record.camera, config, vertices)
     return stereo_depth(left, right, record.camera, config, depth_range, timings)

@@ -79,9 +79,11 @@ def validation_detail(error: RequestValidationError) -> str:
     return f"{where}: {first.get('msg', 'invalid')}{more}"
 
 
-def _outcome(o: tuple[bool, str, float, bool]) -> dict:
-    success, reason, lift, _ = o
-    return {"success": bool(success), "reason": reason, "lift": float(lift)}
+def _outcome(o: tuple[bool, str, float, bool, int | None]) -> dict:
+    """One trial's answer; ``object`` (the id of the object lifted) only in a scene of several."""
+    success, reason, lift, _, lifted = o
+    return {"success": bool(success), "reason": reason, "lift": float(lift),
+            **({} if lifted is None else {"object": int(lifted)})}
 
 
 # --- the app --------------------------------------------------------------------------------------
@@ -156,7 +158,7 @@ def create_app(settings: ServiceSettings) -> FastAPI:
             if problem:
                 raise DataError(f"grasps.{i}", problem)
         results = await asyncio.wrap_future(app.state.runner.trials(request.scene, request.grasps))
-        if any(not judged for *_, judged in results):
+        if any(not judged for _, _, _, judged, _ in results):
             raise DataError("scene", f"scene {request.scene} cannot be simulated ({results[0][1]}): its "
                                      "scene record or object is missing or damaged")
         return {"scene": request.scene, "outcomes": [_outcome(r) for r in results]}

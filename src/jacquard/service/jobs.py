@@ -58,7 +58,9 @@ class WorkUnit:
     resolution: int | None = None  # the image size the grasps were drawn at; None: the scene's
 
 
-Result = list[tuple[bool, str, float, bool]]  # (success, reason, lift, judged) per grasp
+# (success, reason, lift, judged, object) per grasp; object: the id of the object lifted in a scene of
+# several objects, else None
+Result = list[tuple[bool, str, float, bool, int | None]]
 
 
 # --- the worker side ---------------------------------------------------------------------------------
@@ -88,8 +90,8 @@ def run_unit(unit: WorkUnit) -> Result:
     if _cache is None:
         raise RuntimeError("run_unit called outside a worker (init_worker was not run)")
     grasps = [Grasp(*g) for g in unit.grasps]
-    return [(o.success, o.reason, float(o.lift), o.judged) for o in _cache.judge(unit.scene, grasps,
-                                                                                  unit.resolution)]
+    return [(o.success, o.reason, float(o.lift), o.judged, o.object)
+            for o in _cache.judge(unit.scene, grasps, unit.resolution)]
 
 
 def warm() -> int:
@@ -391,7 +393,7 @@ class JobRunner:
             return
         error = future.exception()
         if error is None:
-            self._store(job, indices, [GraspOutcome(s, r, lift, j) for s, r, lift, j in future.result()])
+            self._store(job, indices, [GraspOutcome(*o) for o in future.result()])
         elif _is_worker_loss(error) and job.tries.get(indices[0], 0) < self.retries:
             job.tries[indices[0]] = job.tries.get(indices[0], 0) + 1
             job.units.append((unit, indices))
