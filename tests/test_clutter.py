@@ -175,3 +175,41 @@ def test_a_cluttered_geometry_only_dataset_is_rendered_in_place_with_every_objec
         table = rgb[instances == 0].mean(axis=0)
         for i in np.unique(instances[instances > 0]):  # every object drawn where it lies
             assert np.abs(rgb[instances == i].mean(axis=0) - table).max() > 3, (s.name, i)
+
+
+def test_jacquard_stats_and_upgrade_read_a_cluttered_dataset(cluttered, tmp_path):
+    from jacquard.stats import dataset_stats
+    from jacquard.upgrade import upgrade_dataset
+
+    scenes = len(list(JacquardDataset(cluttered)))
+    copy = tmp_path / "copy"
+    shutil.copytree(cluttered, copy)
+    before = files(copy)
+    report = upgrade_dataset(copy)
+    assert (report.current, report.upgraded, report.failed) == (scenes, 0, {}) and files(copy) == before
+    assert dataset_stats(copy)["scenes"] == scenes
+
+
+def test_the_clutter_baseline_grasps_the_largest_object(cluttered):
+    from jacquard.learn.baseline import largest_object
+    from jacquard.learn.evaluate import EvalData
+
+    instances = np.array([[0, 1, 2], [2, 2, 1], [0, 3, 2]], np.uint16)
+    assert largest_object(instances).tolist() == (instances == 2).tolist()
+    assert not largest_object(np.zeros((2, 2), np.uint16)).any()
+    data = EvalData(cluttered)
+    for s in JacquardDataset(cluttered):
+        ids, counts = np.unique(s.instances[s.instances > 0], return_counts=True)
+        assert np.array_equal(data.truth(s.name).mask, s.instances == ids[np.argmax(counts)])
+
+
+def test_training_reads_a_cluttered_dataset_split_by_image(cluttered, tmp_path):
+    from tests.test_generate_sgt import run_cli
+
+    args = ["train", "--data", str(cluttered), "--iterations", "2", "--batch", "2", "--input-size", "64",
+            "--input", "depth", "--folds", "2"]
+    refused = run_cli(*args, "--out", str(tmp_path / "by-object"))
+    assert refused.returncode == 1 and "--split image" in refused.stdout + refused.stderr
+    ran = run_cli(*args, "--split", "image", "--out", str(tmp_path / "run"))
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()

@@ -44,7 +44,7 @@ def upgrade_dataset(root: str | Path) -> UpgradeReport:
         try:
             info = scene.scene_info
             record = SceneRecord.from_dict(info, path)
-            if record.stored is not None:
+            if record.clutter or record.stored is not None:  # clutter came after the store
                 report.current += 1
                 continue
             key = json.dumps([record.object.get(k) for k in ("ref", "config", "longest_side", "hull_hash")],

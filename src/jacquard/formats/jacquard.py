@@ -51,6 +51,7 @@ SCENE_FILES = {
     "instances": "instances.png",  # a scene of several objects: 16-bit object ids, 0 on the table
 }
 STEREO_INVALID = -1.0
+CLUTTER_FOLDER = "clutter"  # the folder (and object id of the names) of every scene of several objects
 _SCENE_RE = re.compile(r"^(\d+)_(.+)$")
 
 

@@ -13,6 +13,9 @@ The width is the mask's run through the centroid along the closing line
 from); when the centroid is in a hole or between two parts, the outer span across both sides; when
 the line meets the mask on one side only, the mask's extent projected on the minor axis.
 
+In a cluttered scene the baseline reads the mask of the largest object seen (most pixels in
+``_instances.png``, :func:`largest_object`): the rule a robot without a detector would use.
+
 Needs numpy only (no torch), so evaluation of other tools' predictions stays light.
 """
 
@@ -28,6 +31,16 @@ from jacquard.masks import mask_axes
 
 OPENING_PER_WIDTH = 1.2
 JAW_PER_OPENING = 0.5
+
+
+def largest_object(instances: np.ndarray) -> np.ndarray:
+    """The mask of the object with the most pixels in an instance image (ties: the lower id); all
+    False when no object is seen."""
+    counts = np.bincount(np.asarray(instances, dtype=np.int64).ravel())
+    counts[0] = 0  # the table
+    if not counts.any():
+        return np.zeros(np.shape(instances), bool)
+    return np.asarray(instances) == int(np.argmax(counts))
 
 
 def mask_baseline(mask: np.ndarray, jaw_px: float | None = None) -> Grasp | None:

@@ -23,6 +23,7 @@ import numpy as np
 
 from jacquard.config.learn import SPLIT_KINDS
 from jacquard.errors import DataError
+from jacquard.formats.jacquard import CLUTTER_FOLDER
 from jacquard.io import read_text, write_text_atomic
 
 if TYPE_CHECKING:
@@ -109,8 +110,10 @@ def make_split(refs: Sequence[ImageRef], kind: str = "object", folds: int = 5, f
     groups = sorted(set(group_of.values()))
     what = "objects" if kind == "object" else "images"
     if len(groups) < folds:
+        hint = ("use fewer --folds" if groups != [CLUTTER_FOLDER] else
+                "the scenes of several objects are all in one folder, clutter/: use --split image")
         raise DataError(root, f"{len(groups)} {what} cannot fill {folds} folds: each fold needs at least "
-                        f"one (use fewer --folds)")
+                        f"one ({hint})")
     order = np.random.default_rng(seed).permutation(len(groups))
     test_groups = {groups[i] for i in np.array_split(order, folds)[fold]}
     train = [r.name for r in refs if group_of[r.name] not in test_groups]

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from jacquard.config.generate import ClutterConfig
-from jacquard.formats.jacquard import scene_name
+from jacquard.formats.jacquard import CLUTTER_FOLDER, scene_name
 from jacquard.objects.source import ObjectRef
 from jacquard.seeds import derive_seed
 
-CLUTTER_FOLDER = "clutter"  # the folder (and scene-name object id) of every scene of several objects
+__all__ = ["CLUTTER_FOLDER", "SceneJob", "clutter_objects", "parse_shard", "plan_jobs", "shard_of"]
 
 
 @dataclass(frozen=True)

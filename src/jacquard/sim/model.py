@@ -165,10 +165,6 @@ class Layout:
         """How many objects the scene has."""
         return max(1, len(self.object_hulls))
 
-    def object_of_geom(self, geom: int) -> int:
-        """The index of the object a hull geom belongs to."""
-        return next((i for i, hulls in enumerate(self.object_hulls) if geom in hulls), 0)
-
     @classmethod
     def of(cls, model: mujoco.MjModel) -> Layout:
         def gid(name: str) -> int:
