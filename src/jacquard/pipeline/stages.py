@@ -134,8 +134,9 @@ def label_and_write(scene: Scene, folder: str, k: int, out: Path, config: Genera
         outcome.error = "no successful grasp"
         return outcome
 
-    # The objects go into the dataset's store before any scene names them.
-    stored = [put_object(out, obj) for obj in scene.objects]
+    # The objects go into the dataset's store before any scene names them (each once).
+    stored_by_id = {id(obj): put_object(out, obj) for obj in scene.objects}
+    stored = [stored_by_id[id(obj)] for obj in scene.objects]
     clutter = config.clutter.enabled
     scene.record = record_of(folder, k, scene.objects, scene.poses, scene.camera, config, seeds, stored,
                              annotation=config.annotation.model_dump(mode="json"), grasps=ann.pose_records(),
