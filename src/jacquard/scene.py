@@ -33,9 +33,9 @@ Version 1 had no ``object.store``: its object is rebuilt from ``object.ref`` (th
 decomposed through the user's hull cache), so it only loads where that source still is;
 ``jacquard upgrade ROOT`` (:mod:`jacquard.upgrade`) rewrites such scenes to version 2.
 
-:class:`Scene` is the scene itself as the stages hand it on: the settled object at its pose, the
-camera, the simulation it lives in, its record once it has one, and its perfect depth and mask
-(ray cast on first use, or as read from its files). Settling makes it; annotation, rendering,
+:class:`Scene` is the scene itself as the stages hand it on: the settled object (or objects) at its
+pose, the camera, the simulation it lives in, its record once it has one, and its perfect depth,
+mask and instance ids (ray cast on first use, or as read from its files). Settling makes it; annotation, rendering,
 writing and SGT take it.
 """
 

@@ -9,6 +9,10 @@ and an idle one settle every scene identically (``tests/test_settle_clock.py``).
 object only (the gripper does not exist yet); the trial model has the same contacts, so the recorded
 pose is at rest there too.
 
+Several objects (a cluttered scene, :func:`settle_objects`) are dropped one after another, each
+from its own seed, its lowest point a gap above the top of those already down; each drop runs the
+same search over every object down so far, and all of them must be at rest to go on.
+
 Some objects never meet the velocity thresholds. A rounded bottom or a wobbling toy keeps rocking
 (rolling friction even holds it tilted, where the trial physics lets it roll on); a heavy hull lying
 on a facet can chatter: MuJoCo's contact set flickers between one and four points at micrometre
