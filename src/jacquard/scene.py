@@ -35,8 +35,8 @@ decomposed through the user's hull cache), so it only loads where that source st
 
 :class:`Scene` is the scene itself as the stages hand it on: the settled object (or objects) at its
 pose, the camera, the simulation it lives in, its record once it has one, and its perfect depth,
-mask and instance ids (ray cast on first use, or as read from its files). Settling makes it; annotation, rendering,
-writing and SGT take it.
+mask and instance ids (ray cast on first use, or as read from its files). Settling makes it;
+annotation, rendering, writing and SGT take it.
 """
 
 from __future__ import annotations
@@ -55,9 +55,8 @@ from jacquard.config.objects import ObjectConfig
 from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, TrialConfig
 from jacquard.errors import DataError, JacquardError, SceneRebuildError
 from jacquard.objects.source import ObjectRef, prepare_object
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.raycast import MeshRaycaster
-from jacquard.sim.model import as_objects
 from jacquard.sim.settle import ObjectPose, as_poses
 from jacquard.sim.trial import SceneState
 from jacquard.store import StoredObject, load_object

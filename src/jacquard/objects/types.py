@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,3 +37,8 @@ class PreparedObject:
     @property
     def extents(self) -> np.ndarray:
         return self.mesh_vertices.max(axis=0) - self.mesh_vertices.min(axis=0)
+
+
+def as_objects(objects: PreparedObject | Sequence[PreparedObject]) -> tuple[PreparedObject, ...]:
+    """One object or several, as the tuple of a scene's objects."""
+    return (objects,) if isinstance(objects, PreparedObject) else tuple(objects)

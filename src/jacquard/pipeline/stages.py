@@ -26,7 +26,7 @@ from jacquard.config.generate import GenerateConfig
 from jacquard.formats.jacquard import SCENE_FILES, scene_name, write_scene
 from jacquard.framing import Framing, frame_pose, view_fit
 from jacquard.objects.source import ObjectRef, prepare_object
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.pipeline.outcome import SceneOutcome, outcome_from_scene_json
 from jacquard.render.images import render_images
 from jacquard.render.rerender import rerender_scene
@@ -161,7 +161,7 @@ def render_scene(obj: PreparedObject | tuple[PreparedObject, ...], k: int, out: 
     the in-place path of ``jacquard render`` (:func:`jacquard.render.rerender.rerender_scene`) with
     this run's objects and render settings; grasps, depth, mask and scene.json stay as they are.
     """
-    folder = folder or (obj.name if isinstance(obj, PreparedObject) else obj[0].name)
+    folder = folder or as_objects(obj)[0].name
     scene_json = out / folder / f"{scene_name(k, folder)}_{SCENE_FILES['scene']}"
     timing: dict[str, float] = {}
     rerender_scene(scene_json, config.render, obj=obj, timing=timing)

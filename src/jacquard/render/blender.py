@@ -41,7 +41,7 @@ from jacquard.config.render import RenderConfig, StereoConfig
 from jacquard.cpus import cpus_limited, process_cpu_count
 from jacquard.errors import JacquardError
 from jacquard.objects.source import ObjectRef
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.objects.visuals import VisualMesh, visual_mesh
 from jacquard.raycast import pose_matrix
 from jacquard.render import materials as looks
@@ -502,7 +502,7 @@ class BlenderRenderer:
         """The scene's objects at their recorded poses, one slot each (slots left over are hidden).
         The first object's fallback material is the scene look's; another's is drawn from the
         scene's render seed and its index."""
-        objects = (objects,) if isinstance(objects, PreparedObject) else tuple(objects)
+        objects = as_objects(objects)
         while len(self._slots) < len(objects):
             self._add_slot()
         for i, (slot, obj, entry, pose) in enumerate(zip(self._slots, objects, record.objects, record.poses,

@@ -33,7 +33,7 @@ import numpy as np
 from jacquard.camera import Camera
 from jacquard.config.render import SGMConfig, StereoConfig
 from jacquard.formats.jacquard import STEREO_INVALID
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.raycast import MeshRaycaster, pose_matrix, world_mesh
 from jacquard.render.ir_raycast import render_ir_pair
 from jacquard.render.rig import ir_cameras
@@ -324,7 +324,7 @@ def render_stereo_depth(record: SceneRecord, obj: PreparedObject | Sequence[Prep
     receives seconds for ``ir``, ``sgm`` and ``register``.
     """
     config = config or StereoConfig()
-    objects = (obj,) if isinstance(obj, PreparedObject) else tuple(obj)
+    objects = as_objects(obj)
     if len(objects) == 1:
         first = record.poses[0]
         pose: tuple[np.ndarray, np.ndarray] | None = (first.position, first.quaternion)

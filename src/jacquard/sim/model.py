@@ -24,7 +24,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from jacquard.config.sim import GripperConfig, PhysicsConfig
 from jacquard.errors import JacquardError
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.sim.gripper import GripperGeometry, mjcf_floats
 
 MIN_HULL_VOLUME = 1e-9  # m³ (1 mm³): below this a hull is a sliver with no usable contact normal
@@ -47,11 +47,6 @@ def usable_hulls(hulls: list[np.ndarray]) -> list[np.ndarray]:
         except QhullError:  # coplanar / degenerate
             continue
     return kept
-
-
-def as_objects(objects: PreparedObject | Sequence[PreparedObject]) -> tuple[PreparedObject, ...]:
-    """One object or several, as the tuple of a scene's objects."""
-    return (objects,) if isinstance(objects, PreparedObject) else tuple(objects)
 
 
 def body_name(index: int) -> str:

@@ -31,9 +31,9 @@ import numpy as np
 
 from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
 from jacquard.grasp import GraspPose
-from jacquard.objects.types import PreparedObject
+from jacquard.objects.types import PreparedObject, as_objects
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
-from jacquard.sim.model import Layout, as_objects, build_model
+from jacquard.sim.model import Layout, build_model
 from jacquard.sim.reject import Precheck
 from jacquard.sim.script import Monitor, Outcome, Plan, TrialScript
 from jacquard.sim.settle import ObjectPose, ScenePoses, as_poses
