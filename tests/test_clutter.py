@@ -57,6 +57,9 @@ def test_objects_per_scene_parses_a_count_or_a_range_and_refuses_nonsense():
 def test_one_object_per_scene_keeps_the_settings_of_datasets_made_before_clutter():
     assert "clutter" not in output_settings("builtin", GenerateConfig())
     assert output_settings("builtin", clutter_config())["clutter"]["objects_per_scene"] == [3, 3]
+    # Sleeping only changes models of several objects: one-object settings are as they always were.
+    assert "sleep" not in output_settings("builtin", GenerateConfig())["physics"]
+    assert output_settings("builtin", clutter_config())["physics"]["sleep"] is True
 
 
 def test_scene_objects_are_drawn_by_the_scene_seed_without_repetition():
@@ -143,19 +146,28 @@ def test_the_service_judges_a_cluttered_scene_with_every_object(cluttered, tmp_p
 
     from jacquard.service.app import create_app
     from jacquard.service.settings import ServiceSettings
-    from tests.service_helpers import LOOPBACK
+    from tests.service_helpers import LOOPBACK, wait_until_done
 
     scene = next(iter(JacquardDataset(cluttered)))
     labels = scene.grasps[:20]
     lifted = [r["object"] for r in scene.scene_info["grasps"][:20]]
     settings = ServiceSettings(dataset=cluttered, db=tmp_path / "jobs.sqlite", workers=1)
+    text = "".join(f"{scene.name}\n{';'.join(repr(v) for v in g.as_tuple())}\n" for g in labels)
     with TestClient(create_app(settings), base_url=LOOPBACK) as client:
         r = client.post("/api/v1/trials", json={"scene": scene.name,
                                                 "grasps": [list(g.as_tuple()) for g in labels]})
+        # A stored submission keeps the object each outcome lifted, as /trials answers it.
+        posted = client.post("/api/v1/submissions", files={"file": ("out.txt", text)},
+                             data={"format": "jacquard", "resolution": str(scene.mask.shape[1])})
+        assert posted.status_code == 202, posted.text
+        sid = posted.json()["id"]
+        assert wait_until_done(client.get, sid)["status"] == "done"
+        stored = client.get(f"/api/v1/submissions/{sid}/outcomes", params={"limit": 100}).json()
     assert r.status_code == 200, r.text
     outcomes = r.json()["outcomes"]
     assert [o["success"] for o in outcomes] == [True] * len(labels)
     assert [o["object"] for o in outcomes] == lifted
+    assert [(o["success"], o["object"]) for o in stored["outcomes"]] == [(True, i) for i in lifted]
 
 
 def test_a_cluttered_geometry_only_dataset_is_rendered_in_place_with_every_object(cluttered, tmp_path):
@@ -201,6 +213,16 @@ def test_the_clutter_baseline_grasps_the_largest_object(cluttered):
     for s in JacquardDataset(cluttered):
         ids, counts = np.unique(s.instances[s.instances > 0], return_counts=True)
         assert np.array_equal(data.truth(s.name).mask, s.instances == ids[np.argmax(counts)])
+    # Training's held-out baseline reads the same object (its mask cropped and resized to the input).
+    from jacquard.learn.data import GraspDataset, list_images, resize_mask, square_crop
+
+    refs = list_images(cluttered, "jacquard")
+    samples = GraspDataset(refs, input_kind="depth", size=64)
+    for i, ref in enumerate(refs):
+        scene = JacquardDataset(cluttered).scene(ref.name)
+        largest = resize_mask(largest_object(scene.instances), square_crop(scene.mask.shape), 64)
+        assert np.array_equal(samples[i].mask, largest)
+        assert samples[i].mask.sum() < resize_mask(scene.mask, square_crop(scene.mask.shape), 64).sum()
 
 
 def test_training_reads_a_cluttered_dataset_split_by_image(cluttered, tmp_path):

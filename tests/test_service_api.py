@@ -165,7 +165,7 @@ def test_store_keeps_one_outcome_per_prediction_and_refuses_a_newer_schema(tmp_p
     assert store.unfinished() == []
     conn = sqlite3.connect(tmp_path / "s.sqlite")
     with pytest.raises(sqlite3.IntegrityError):  # the key itself forbids a second outcome
-        conn.execute("INSERT INTO outcomes VALUES (?, 0, 1, 1, 'success', 0.1)", ("a" * 16,))
+        conn.execute("INSERT INTO outcomes VALUES (?, 0, 1, 1, 'success', 0.1, NULL)", ("a" * 16,))
     conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),))
     conn.commit()
     conn.close()

@@ -389,7 +389,7 @@ def test_limits_come_from_a_toml_file_with_the_options_on_top(tmp_path):
 def test_a_version_1_store_gains_owners_and_its_submissions_stay_for_admins(tmp_path):
     import sqlite3
 
-    from jacquard.service.db import SCHEMA_VERSION, SubmissionDB
+    from jacquard.service.db import SCHEMA_VERSION, StoredOutcome, SubmissionDB
 
     path = tmp_path / "v1.sqlite"
     store = SubmissionDB(path)
@@ -398,11 +398,14 @@ def test_a_version_1_store_gains_owners_and_its_submissions_stay_for_admins(tmp_
     conn = sqlite3.connect(path)  # as version 1 wrote it: no owner column
     conn.execute("DROP INDEX submissions_by_owner")
     conn.execute("ALTER TABLE submissions DROP COLUMN owner")
+    conn.execute("ALTER TABLE outcomes DROP COLUMN object")  # added by version 3
     conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
     conn.commit()
     conn.close()
     store = SubmissionDB(path)
     assert store._conn().execute("SELECT value FROM meta").fetchone()[0] == str(SCHEMA_VERSION)
+    store.add_outcomes("b" * 16, [StoredOutcome(0, True, True, "success", 0.1, 2)])  # the new column
+    assert store.outcomes("b" * 16, 0, 10)[1][0]["object"] == 2
     assert store.summary("b" * 16)["filename"] == "old.csv" and store.owner("b" * 16) is None
     assert store.summary("b" * 16, owner="token:someone") is None and store.summaries(owner="token:x") == []
 

@@ -8,6 +8,7 @@ import io
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -18,7 +19,7 @@ from jacquard.config.sim import GripperConfig, PhysicsConfig, SettleConfig, Tria
 from jacquard.grasp import GraspPose
 from jacquard.objects.types import PreparedObject
 from jacquard.sim.gripper import GripperGeometry, snap_jaw
-from jacquard.sim.model import ModelError, build_model
+from jacquard.sim.model import ModelError, build_mjcf, build_model
 from jacquard.sim.script import Outcome, Schedule
 from jacquard.sim.settle import ObjectPose, SettleError, hull_heights, poses_qpos, settle, settle_objects
 from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
@@ -159,6 +160,65 @@ def test_a_pile_is_seeded_and_one_object_settles_as_ever():
     assert not np.array_equal(poses_qpos(a.poses), poses_qpos(settle_objects(PILE, [1, 2, 3, 5]).poses))
     (one,) = settle_objects(PILE[:1], [7]).poses
     assert np.array_equal(one.qpos, settle(PILE[0], 7).pose.qpos)
+
+
+def _two_cubes(physics: PhysicsConfig) -> tuple[SceneState, list[GraspPose]]:
+    """A 5 cm cube grasped from above, a second one resting 15 cm away (never touched), and
+    grasps on the first, on the second and on nothing."""
+    first, second = box(0.05, 0.05, 0.05), box(0.05, 0.05, 0.05)
+    scene = SceneState([first, second], [flat((0.05, 0.05, 0.05)),
+                                         ObjectPose([0.15, 0.0, 0.025], [1.0, 0.0, 0.0, 0.0])])
+    on_first = top_down(scene.poses[0], 0.05, opening=0.07)
+    grasps = [on_first, replace(on_first, center=on_first.center + [0.15, 0.0, 0.0]),
+              replace(on_first, center=on_first.center + [0.0, 0.3, 0.0]),
+              top_down(scene.poses[0], 0.05, closing=(np.cos(0.6), np.sin(0.6), 0.0), opening=0.08,
+                       offset=(0.02, 0.02))]
+    return scene, grasps
+
+
+def test_only_trial_models_of_several_objects_sleep():
+    """Sleeping (islands on, the gripper never asleep) is for a trial model of several objects; a
+    one-object model and the settling model are the very models they were before the setting."""
+    sleep_bit = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    island = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    awake, sleepy = PhysicsConfig(sleep=False), PhysicsConfig()
+    pair = [box(0.05, 0.05, 0.05), box(0.04, 0.04, 0.04)]
+    model = build_model(pair, sleepy, GripperConfig(), 0.02)
+    assert model.opt.enableflags & sleep_bit and not model.opt.disableflags & island
+    palm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "palm")
+    assert model.tree_sleep_policy[model.body_treeid[palm]] == mujoco.mjtSleepPolicy.mjSLEEP_NEVER
+    assert not build_model(pair, awake, GripperConfig(), 0.02).opt.enableflags & sleep_bit
+    assert not build_model(pair, sleepy).opt.enableflags & sleep_bit  # settling
+    one = pair[:1]
+    assert build_mjcf(one, sleepy, GripperConfig(), 0.02) == build_mjcf(one, awake, GripperConfig(), 0.02)
+    older = PhysicsConfig().to_dict()
+    del older["sleep"]
+    assert PhysicsConfig.from_record(older).sleep is False  # a record from before ran awake
+
+
+def test_an_untouched_neighbour_sleeps_and_trials_stay_functions_of_their_inputs():
+    """The neighbour 15 cm away sleeps through the trial (its contacts are skipped); outcomes are
+    those of the awake simulation, the batch equals the step loop bit for bit, and a trial's result
+    does not depend on the trials run before it on the same simulator (the sleep state is kept
+    outside the physics state, so nothing of one trial may leak into the next)."""
+    scene, grasps = _two_cubes(PhysicsConfig())
+    sim = GraspSimulator(scene.objects, 0.02)
+    awake_trees: list[int] = []
+    sim.run(scene.poses, grasps[0], callback=lambda step, d: awake_trees.append(int(d.ntree_awake)))
+    assert min(awake_trees) < sim.model.ntree
+    plain = GraspSimulator(scene.objects, 0.02, physics=PhysicsConfig(sleep=False))
+    seen: list[int] = []
+    plain.run(scene.poses, grasps[0], callback=lambda step, d: seen.append(int(d.ntree_awake)))
+    assert min(seen) == plain.model.ntree  # without sleeping, every tree is awake throughout
+
+    loop = run_trials(scene, grasps, batched=False)
+    batch = run_trials(scene, grasps)
+    backwards = run_trials(scene, grasps[::-1])[::-1]
+    assert all(a.same_as(b) and a.same_as(c) for a, b, c in zip(loop, batch, backwards, strict=True))
+    awake = run_trials(scene, grasps, physics=PhysicsConfig(sleep=False))
+    assert [r.reason for r in loop] == [r.reason for r in awake]
+    assert [(r.reason, r.lifted) for r in loop[:3]] == [(Outcome.SUCCESS, 0), (Outcome.SUCCESS, 1),
+                                                        (Outcome.REJECTED_EMPTY, None)]
 
 
 def test_tilted_rod_ends_lying_down():

@@ -50,6 +50,11 @@ class PhysicsConfig(_Config):
         False, description="solve contact islands separately (off, the default: 7% faster trials, "
         "outcomes the same to 1 in 5,000)"
     )
+    sleep: bool = Field(
+        True, description="in a scene of several objects, objects at rest sleep (MuJoCo's sleeping "
+        "islands, islands on) until something touches them: trials 0.56x the CPU, the same outcomes; "
+        "a one-object model never sleeps (docs/clutter.md)"
+    )
     solver_iterations: int = Field(100, gt=0)
     solver_tolerance: float = Field(1e-8, gt=0)
     gravity: float = Field(-9.81, description="gravity along world z, m/s²")
@@ -58,7 +63,7 @@ class PhysicsConfig(_Config):
 
     # Settings added after scene records were first written, with the value that records lacking
     # them ran with, so that SGT re-runs an older scene exactly as it was labelled.
-    ADDED_SINCE_RECORDS: ClassVar[dict[str, object]] = {"islands": True}
+    ADDED_SINCE_RECORDS: ClassVar[dict[str, object]] = {"islands": True, "sleep": False}
 
     @classmethod
     def from_record(cls, d: dict) -> PhysicsConfig:

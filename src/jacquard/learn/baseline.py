@@ -43,6 +43,15 @@ def largest_object(instances: np.ndarray) -> np.ndarray:
     return np.asarray(instances) == int(np.argmax(counts))
 
 
+def baseline_mask(scene) -> np.ndarray | None:
+    """The mask the baseline grasps in a Jacquard scene (a ``JacquardScene``): its object mask, in a
+    cluttered scene (one with ``_instances.png``) the largest object's; None without a mask. The one
+    rule of evaluation and of training's held-out baseline."""
+    if scene.has("instances"):
+        return largest_object(scene.instances)
+    return scene.mask if scene.has("mask") else None
+
+
 def mask_baseline(mask: np.ndarray, jaw_px: float | None = None) -> Grasp | None:
     """The baseline grasp of one mask, in the mask's pixels, with jaw ``jaw_px`` (None: half the
     opening); None when the mask is empty."""

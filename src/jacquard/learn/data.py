@@ -39,6 +39,7 @@ from jacquard.formats.cornell import CornellDataset, CornellSample, inpaint_dept
 from jacquard.formats.jacquard import STEREO_INVALID, JacquardDataset, JacquardScene
 from jacquard.grasp import Grasp
 from jacquard.learn.augment import Augment, centres_inside, transform_grasps
+from jacquard.learn.baseline import baseline_mask
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +118,7 @@ class Sample:
 
     image: torch.Tensor  # (C, S, S) float32, normalised (module docstring)
     grasps: np.ndarray  # (N, 5) float64: x, y, theta_deg, opening, jaw in input pixels
-    mask: np.ndarray | None  # (S, S) bool object mask when the format has one
+    mask: np.ndarray | None  # (S, S) bool mask the baseline grasps (baseline.baseline_mask), if any
     ref: ImageRef
     scale: float  # input px per original px: x_in = (x_orig − x0 + ½)·scale − ½ (before augmentation)
     offset: tuple[float, float]  # (x0, y0) of the square crop in original pixels
@@ -303,7 +304,7 @@ class GraspDataset(torch.utils.data.Dataset):
         if self.input_kind in ("depth", "rgbd"):
             depth = scene.perfect_depth if self.depth == "perfect" else scene.stereo_depth
             valid = np.isfinite(depth) & (depth > 0) & (depth != STEREO_INVALID)
-        mask = scene.mask if scene.has("mask") else None
+        mask = baseline_mask(scene)
         shape = (rgb if rgb is not None else depth).shape[:2]
         return self._finish(shape, rgb, depth, valid, depth_path, mask, grasps)
 

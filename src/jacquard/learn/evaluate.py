@@ -39,7 +39,7 @@ import numpy as np
 from jacquard.config.learn import DATASET_FORMATS, METRICS
 from jacquard.errors import DataError
 from jacquard.grasp import Grasp
-from jacquard.learn.baseline import largest_object, mask_baseline
+from jacquard.learn.baseline import baseline_mask, mask_baseline
 from jacquard.metrics import TruthSet, is_correct, match
 from jacquard.sgt.predictions import Prediction, PredictionFile, check_resolution, in_image_pixels, top1
 
@@ -99,9 +99,7 @@ class EvalData:
         if name not in self._truths:
             s = self._scenes[name]
             if self.fmt == "jacquard":
-                mask = s.mask if s.has("mask") else None
-                if s.has("instances"):  # a cluttered scene: the baseline grasps the largest object
-                    mask = largest_object(s.instances)
+                mask = baseline_mask(s)
                 shape = mask.shape if mask is not None else (s.rgb if s.has("rgb") else s.perfect_depth).shape
                 self._truths[name] = ImageTruth(name, s.grasps, mask, shape[:2])
             else:

@@ -6,7 +6,8 @@ prediction's (submission, index): a second outcome for the same grasp cannot exi
 again is ignored, so a unit of work run twice (after a crash) counts once. The schema is versioned
 (``meta.schema_version``); a store written by a newer version is refused, not guessed at, and an older
 one is brought up to date when opened (version 2 added each submission's owner: version-1 submissions
-have none, and only an admin, or anyone on an open server, sees them).
+have none, and only an admin, or anyone on an open server, sees them; version 3 each outcome's
+``object``, the id of the object lifted in a scene of several, None elsewhere and in older stores).
 
 Every submission belongs to its ``owner`` (the caller key of :class:`~jacquard.service.guard.Caller`):
 the reads take an ``owner`` and then find only that owner's submissions (None: every submission).
@@ -23,7 +24,7 @@ from pathlib import Path
 
 from jacquard.errors import DataError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 STATUSES = ("queued", "running", "done", "failed")
 UNFINISHED = ("queued", "running")
 DAY = 86_400.0  # seconds: the window of the scored-submission budget
@@ -64,6 +65,7 @@ CREATE TABLE IF NOT EXISTS outcomes (
     success INTEGER,
     reason TEXT NOT NULL,
     lift REAL,
+    object INTEGER,
     PRIMARY KEY (submission, idx),
     FOREIGN KEY (submission, idx) REFERENCES predictions (submission, idx)
 ) WITHOUT ROWID;
@@ -90,13 +92,15 @@ class PendingPrediction:
 
 @dataclass(frozen=True)
 class StoredOutcome:
-    """What a worker found for one prediction (``success`` and ``lift`` are None when unjudged)."""
+    """What a worker found for one prediction (``success`` and ``lift`` are None when unjudged;
+    ``object``: the id of the object lifted in a scene of several, else None)."""
 
     index: int
     judged: bool
     success: bool | None
     reason: str
     lift: float | None
+    object: int | None = None
 
 
 class SubmissionDB:
@@ -134,6 +138,8 @@ class SubmissionDB:
                 columns = {r["name"] for r in conn.execute("PRAGMA table_info(submissions)")}
                 if "owner" not in columns:  # a version-1 store
                     conn.execute("ALTER TABLE submissions ADD COLUMN owner TEXT")
+                if "object" not in {r["name"] for r in conn.execute("PRAGMA table_info(outcomes)")}:
+                    conn.execute("ALTER TABLE outcomes ADD COLUMN object INTEGER")  # a version-2 store
                 conn.execute(_INDEXES)
                 conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema_version', ?)",
                              (str(SCHEMA_VERSION),))
@@ -184,9 +190,10 @@ class SubmissionDB:
         with self._write():
             before = conn.total_changes
             conn.executemany(
-                "INSERT OR IGNORE INTO outcomes VALUES (?, ?, ?, ?, ?, ?)",
+                "INSERT OR IGNORE INTO outcomes (submission, idx, judged, success, reason, lift, object) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?)",
                 ((sid, o.index, int(o.judged), None if o.success is None else int(o.success), o.reason,
-                  o.lift) for o in outcomes))
+                  o.lift, o.object) for o in outcomes))
             return conn.total_changes - before
 
     def finish_if_complete(self, sid: str) -> bool:
@@ -292,7 +299,8 @@ class SubmissionDB:
         return out
 
     def outcomes(self, sid: str, offset: int, limit: int, scene: str | None = None) -> tuple[int, list[dict]]:
-        """(number of predictions, one page of them with their outcome so far) in prediction order."""
+        """(number of predictions, one page of them with their outcome so far) in prediction order;
+        ``object`` (the id of the object lifted) only on outcomes that name one, as ``/trials``."""
         conn = self._conn()
         where, args = "p.submission = ?", [sid]
         if scene is not None:
@@ -301,7 +309,7 @@ class SubmissionDB:
         total = conn.execute(f"SELECT count(*) FROM predictions p WHERE {where}", args).fetchone()[0]
         rows = conn.execute(
             "SELECT p.idx, p.scene, p.x, p.y, p.theta, p.opening, p.jaw, o.judged, o.success, o.reason, "
-            "o.lift FROM predictions p LEFT JOIN outcomes o ON o.submission = p.submission AND "
+            "o.lift, o.object FROM predictions p LEFT JOIN outcomes o ON o.submission = p.submission AND "
             f"o.idx = p.idx WHERE {where} ORDER BY p.idx LIMIT ? OFFSET ?", [*args, limit, offset])
         page = []
         for r in rows:
@@ -311,7 +319,8 @@ class SubmissionDB:
                          "judged": bool(r["judged"]) if stored else None,
                          "success": None if r["success"] is None else bool(r["success"]),
                          "reason": r["reason"] if stored else "pending",
-                         "lift": r["lift"]})
+                         "lift": r["lift"],
+                         **({} if r["object"] is None else {"object": int(r["object"])})})
         return total, page
 
     def outcome_counts(self, sid: str) -> tuple[int, int]:

@@ -382,7 +382,7 @@ class JobRunner:
                ran: bool = True) -> None:
         """Store outcomes; ``ran``: a worker ran them (they count in the measured throughput)."""
         self.store.add_outcomes(job.sid, [StoredOutcome(i, o.judged, o.success if o.judged else None,
-                                                        o.reason, o.lift if o.judged else None)
+                                                        o.reason, o.lift if o.judged else None, o.object)
                                           for i, o in zip(indices, outcomes, strict=True)])
         with self._wake:
             self.queue.ran(job, len(indices), timed=ran)

@@ -80,6 +80,15 @@ def _object_mjcf(index: int, obj: PreparedObject) -> tuple[str, str]:
     return meshes, body
 
 
+def sleeps(objects: int, physics: PhysicsConfig, gripper: GripperConfig | None) -> bool:
+    """Whether a model lets resting objects sleep: a trial model of several objects with
+    ``physics.sleep``. Sleeping skips the contacts of a pile's untouched objects, the bulk of a
+    cluttered trial's cost; a one-object model (the object is what the gripper touches) and the
+    settling model (which must see every object come to rest) never sleep, so they are the models
+    they always were. Sleeping needs MuJoCo's islands, so it switches them on."""
+    return gripper is not None and physics.sleep and objects > 1
+
+
 def build_mjcf(
     objects: PreparedObject | Sequence[PreparedObject],
     physics: PhysicsConfig,
@@ -91,10 +100,12 @@ def build_mjcf(
     if not parts:
         raise ModelError("a scene needs at least one object")
     p = physics
+    sleep = sleeps(len(parts), physics, gripper)
     flags = (
-        f'multiccd="{"enable" if p.multiccd else "disable"}" '
+        ('sleep="enable" ' if sleep else "")
+        + f'multiccd="{"enable" if p.multiccd else "disable"}" '
         f'warmstart="{"enable" if p.warmstart else "disable"}" '
-        f'island="{"enable" if p.islands else "disable"}"'
+        f'island="{"enable" if p.islands or sleep else "disable"}"'
     )
     meshes = "\n".join(m for m, _ in parts)
     bodies = "".join(b for _, b in parts)
@@ -103,7 +114,8 @@ def build_mjcf(
         if jaw is None:
             raise ModelError("a gripper model needs a jaw size")
         geom = GripperGeometry(gripper, jaw)
-        body, equality, actuators = geom.mjcf_body(), geom.mjcf_equality(p.solref), geom.mjcf_actuators()
+        body, equality = geom.mjcf_body(awake=sleep), geom.mjcf_equality(p.solref)
+        actuators = geom.mjcf_actuators()
     return f"""<mujoco model="jacquard">
   <compiler angle="radian" autolimits="true" balanceinertia="true"/>
   <option timestep="{p.timestep!r}" integrator="{p.integrator}" cone="{p.cone}" impratio="{p.impratio!r}"

@@ -17,6 +17,12 @@ and the solver warm start (the one piece of data a step reads besides the state)
 start and at every checkpoint, where a rollout chunk starts cold. So a trial depends only on its
 inputs — which is also what makes results identical across runs, processes and thread counts.
 (Disabling the warm start altogether would do too, but costs ~30% more solver iterations.)
+
+A model where objects sleep (several objects, ``PhysicsConfig.sleep``: ``sim.model.sleeps``) is the
+exception: which trees sleep is data MuJoCo keeps outside the physics state, and rollout, which
+reuses one ``MjData`` for trial after trial, would start a trial with the last one's sleep counters.
+So such a model's batch runs the step loop, trial by trial, each from a reset ``MjData`` (every
+object awake at time 0): as fast as rollout on one thread, and again a function of its inputs alone.
 """
 
 from __future__ import annotations
@@ -139,6 +145,7 @@ class GraspSimulator:
         self.precheck = Precheck(self.model, self.layout, self.geometry, self.trial)
         self.data = mujoco.MjData(self.model)
         self.nstate = mujoco.mj_stateSize(self.model, FULL)
+        self.sleeps = bool(self.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP)
         self._pools: dict[int, tuple[mujoco.rollout.Rollout, list[mujoco.MjData]]] = {}
 
     # --- shared pieces ---------------------------------------------------------------------------
@@ -213,7 +220,10 @@ class GraspSimulator:
     def run_batch(
         self, scene: ScenePoses, grasps: Sequence[GraspPose], nthread: int = 0
     ) -> list[TrialResult]:
-        """All trials of one scene; the same results as :meth:`run` on each, in the same order."""
+        """All trials of one scene; the same results as :meth:`run` on each, in the same order
+        (which is what it runs, on one thread, where objects sleep: see the module docstring)."""
+        if self.sleeps:
+            return [self.run(scene, g) for g in grasps]
         results: list[TrialResult | None] = [None] * len(grasps)
         plans = [self.plan(g) for g in grasps]
         active = []
