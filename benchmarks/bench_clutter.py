@@ -15,6 +15,8 @@ objects) is generated with ``jacquard.generate`` at default settings otherwise, 
 * occlusion: per object, the pixels it shows (``_instances.png``) over the pixels it would show
   alone (ray cast without the others);
 * pass-1 trial outcomes by reason (``double_pick``: two objects lifted at once);
+* openings as real Jacquard's (``opening_figures``, each position measured on the object under
+  its centre): median opening / closing width (real 1.503) and the share wider than 10 cm (28.6%);
 * CPU seconds per scene (the worker's, all stages) and wall seconds by stage, and each count's CPU
   per scene over N = 1's (the issue's bound: at most N× for N objects);
 * ``--check-workers``: the largest N generated again on one worker, its files compared byte for
@@ -34,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from jacquard.annotate.openings import opening_figures
 from jacquard.config.annotate import AnnotationConfig, SamplerConfig
 from jacquard.config.generate import ClutterConfig, GenerateConfig
 from jacquard.formats.jacquard import JacquardDataset
@@ -109,6 +112,7 @@ def measure(count: int, spec: str, out: Path, args: argparse.Namespace) -> dict[
         for stage, sec in s.seconds.items():
             stages.setdefault(stage, []).append(sec)
     cpu = [s.cpu_seconds for s in ran if s.status in ("ok", "no_grasps")]
+    openings = opening_figures(out) if ok else {}
     return {
         "objects per scene": count, "scenes": len(summary.scenes), "labelled": len(ok),
         "yield": len(ok) / max(1, len(summary.scenes)), "failed": failed, "redraws": redraws,
@@ -120,6 +124,8 @@ def measure(count: int, spec: str, out: Path, args: argparse.Namespace) -> dict[
         "shown / alone median": float(np.nanmedian(seen)) if seen else float("nan"),
         "shown / alone q10": float(np.nanquantile(seen, 0.1)) if seen else float("nan"),
         "pass-1 outcomes": {r: n / max(1, tried) for r, n in sorted(reasons.items())},
+        "opening / width median": openings.get("ratio_median", float("nan")),
+        "openings above 10 cm": openings.get("share_above_10cm", float("nan")),
         "cpu s per scene mean": float(np.mean(cpu)) if cpu else float("nan"),
         "cpu s per scene median": float(np.median(cpu)) if cpu else float("nan"),
         "wall s by stage mean": {k: float(np.mean(v)) for k, v in sorted(stages.items())},
@@ -151,13 +157,15 @@ def main() -> None:
         print(json.dumps(r), flush=True)
     base = next((r for r in results if r["objects per scene"] == 1), None)
     print(f"\n{'N':>2} {'yield':>12} {'redraws':>7} {'rows/sc':>7} {'pos/sc':>6} {'pos/obj':>7} "
-          f"{'no grasp':>8} {'shown':>6} {'double':>6} {'cpu s/sc':>8} {'x N=1':>6}")
+          f"{'no grasp':>8} {'shown':>6} {'double':>6} {'open/w':>6} {'>10cm':>6} {'cpu s/sc':>8} "
+          f"{'x N=1':>6}")
     for r in results:
         ratio = r["cpu s per scene mean"] / base["cpu s per scene mean"] if base else float("nan")
         print(f"{r['objects per scene']:>2} {r['labelled']:>4}/{r['scenes']:<3} {r['yield']:5.1%} "
               f"{r['redraws']:>7} {r['rows per scene median']:>7.1f} {r['positions per scene median']:>6.1f} "
               f"{r['positions per object median']:>7.1f} {r['objects without a grasp']:>8.1%} "
               f"{r['shown / alone median']:>6.2f} {r['pass-1 outcomes'].get('double_pick', 0.0):>6.2%} "
+              f"{r['opening / width median']:>6.3f} {r['openings above 10 cm']:>6.1%} "
               f"{r['cpu s per scene mean']:>8.2f} {ratio:>6.2f}")
     figures: dict[str, Any] = {"source": spec, "runs": results}
     if args.check_workers:

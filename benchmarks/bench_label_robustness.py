@@ -160,7 +160,9 @@ def judge_set(loaded: LoadedScene, labels: list[Grasp], which: str, rng: np.rand
         on_mask = which.endswith("mask")
         mask = np.asarray(loaded.scene.mask) if on_mask else None
         camera = loaded.record.camera
-        tried = list(sample_uniform(camera, loaded.depth, SamplerConfig(), rng, len(labels), mask))
+        instances = loaded.scene.instances if on_mask and loaded.scene.cluttered else None
+        tried = list(sample_uniform(camera, loaded.depth, SamplerConfig(), rng, len(labels), mask,
+                                    instances=instances))
         pairs = [(None, g) for g in tried]
     else:
         pairs = [(g, moved(g, which, rng, scale)) for g in labels]

@@ -60,6 +60,11 @@ def test_one_object_per_scene_keeps_the_settings_of_datasets_made_before_clutter
     # Sleeping only changes models of several objects: one-object settings are as they always were.
     assert "sleep" not in output_settings("builtin", GenerateConfig())["physics"]
     assert output_settings("builtin", clutter_config())["physics"]["sleep"] is True
+    # So are openings measured per object (only clutter has neighbours to tell apart).
+    def opening(config: GenerateConfig) -> dict:
+        return output_settings("builtin", config)["annotation"]["sampler"]["opening"]
+    assert "clutter_width" not in opening(GenerateConfig())
+    assert opening(clutter_config())["clutter_width"] == "object"
 
 
 def test_scene_objects_are_drawn_by_the_scene_seed_without_repetition():

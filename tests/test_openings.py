@@ -15,12 +15,14 @@ from jacquard.annotate.openings import (
     closing_widths,
     draw_ratios,
     opening_figures,
+    opening_table,
     written_openings,
 )
 from jacquard.annotate.sampler import sample_candidates
 from jacquard.camera import jacquard_camera
 from jacquard.config.annotate import OpeningLaw, SamplerConfig
 from jacquard.config.sim import GripperConfig, PhysicsConfig, TrialConfig
+from jacquard.formats.jacquard import write_scene
 from jacquard.grasp import DepthView, Grasp, trial_pose
 from jacquard.sim.settle import ObjectPose
 from jacquard.sim.trial import SceneState, run_trials, simulator_for
@@ -145,6 +147,46 @@ def test_contact_width_writes_a_cups_wall_not_the_cup():
     default = [g for g in sample_candidates(cam, depth, mask, cfg, np.random.default_rng(0))
                if wall[round(g.y), round(g.x)]]
     assert np.median([g.opening for g in default]) == pytest.approx(1.5 * 7, abs=2.0)
+
+
+def test_in_clutter_an_opening_is_that_of_the_object_under_the_centre_not_of_its_neighbour_too():
+    cam = jacquard_camera(256)
+    instances = np.zeros((256, 256), np.uint16)
+    instances[100:160, 100:120] = 1  # 20 px wide
+    instances[100:160, 120:150] = 2  # 30 px wide, touching it at the same height: no edge between
+    mask = instances > 0
+    depth = (cam.plane_depth() - np.where(mask, 0.03, 0.0)).astype(np.float32)
+    cfg = SamplerConfig(candidates=1500, uniform_fraction=1.0, opening=OpeningLaw(width="mask"))
+
+    def openings(on: int, **kw) -> float:
+        """Median opening of candidates centred well inside object ``on``, closing along x."""
+        cands = sample_candidates(cam, depth, mask, cfg.model_copy(update=kw.pop("update", {})),
+                                  np.random.default_rng(0), **kw)
+        inside = [g for g in cands if abs(g.theta) < 10 and 105 < g.y < 155
+                  and all(instances[round(g.y), round(g.x) + dx] == on for dx in (-3, 0, 3))]
+        assert len(inside) > 10
+        return float(np.median([g.opening for g in inside]))
+
+    assert openings(1, instances=instances) == pytest.approx(1.5 * 20, abs=2.0)
+    assert openings(2, instances=instances) == pytest.approx(1.5 * 30, abs=2.0)
+    # The union (no instances, or clutter datasets made before): the pair's 50 px either way.
+    union = cfg.opening.model_copy(update={"clutter_width": "union"})
+    for on in (1, 2):
+        assert openings(on) == pytest.approx(1.5 * 50, abs=2.0)
+        assert openings(on, instances=instances, update={"opening": union}) == pytest.approx(75, abs=2.0)
+
+
+def test_opening_figures_of_clutter_measure_each_position_on_the_object_under_it(tmp_path):
+    instances = np.zeros((128, 128), np.uint16)
+    instances[40:90, 40:60] = 1  # 20 px wide, touching object 2 (30 px wide) along x
+    instances[40:90, 60:90] = 2
+    grasps = [Grasp(50, 60, 0, 30, 5), Grasp(75, 70, 0, 45, 5), Grasp(50, 80, 90, 75, 5)]
+    for folder, ids in (("clutter", instances), ("union", None)):
+        write_scene(tmp_path, folder, 0, mask=instances > 0, grasps=grasps, instances=ids)
+        table = opening_table(tmp_path, scenes=[f"0_{folder}"])
+        # Per object: its own width along x (20, 30 px) and along y (50); the union, both along x.
+        expected = [20, 30, 50] if ids is not None else [50, 50, 50]
+        assert sorted(table.width_px) == pytest.approx(expected, abs=0.5), folder
 
 
 # --- simulation of openings wider than the gripper ------------------------------------------------

@@ -8,8 +8,9 @@ when SGT re-simulates it.
 In a scene of several objects a success is a trial that lifted, carried and dropped exactly one
 of them; each written row records which (``Annotation.objects``), and a success counts again (its
 robust moves, its other jaw sizes) only when it lifts that same object. Candidates are drawn over
-the union of the objects, and dedup is in the image as for one object (two grasps a few pixels
-and degrees apart are one grasp, whichever object they meet).
+the union of the objects, each written opening follows the width of the object under its centre
+(``OpeningLaw.clutter_width``), and dedup is in the image as for one object (two grasps a few
+pixels and degrees apart are one grasp, whichever object they meet).
 """
 
 from __future__ import annotations
@@ -131,9 +132,11 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     sizes = sorted(gripper.jaw_sizes)
     first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
 
+    instances = scene.instances if scene.cluttered else None  # openings are measured per object
+
     def draw(n: int) -> list[Grasp]:
         sampler = config.sampler.model_copy(update={"candidates": n})
-        return draw_candidates(camera, depth, mask, sampler, rng)
+        return draw_candidates(camera, depth, mask, sampler, rng, instances)
 
     view = DepthView(camera, depth)
 

@@ -16,7 +16,9 @@ the outer span from the far end of the run nearest the centre on one side to the
 on the other (``kind == "gap"``; on the real samples 11.8% of the positions, and their ratios are
 as tight around 1.5 as any); ``gap_reach`` bounds how far from the centre those runs may start.
 Otherwise (the line meets the mask on one side at most) the width is NaN (``kind == "off"``).
-A width in metres takes the perfect depth at the centre's pixel: ``w_m = w_px · z / f``.
+A width in metres takes the perfect depth at the centre's pixel: ``w_m = w_px · z / f``. In a
+scene of several objects the mask read is that of the object under the centre (its
+``_instances.png`` id), the union of the objects for a centre between them (:func:`masks_by_object`).
 
 **Written opening.** :class:`OpeningLaw` writes ``opening = r · width`` with ``r`` drawn from a
 quantile function (default: exactly 1.5), rounded to multiples of ``quantum_px`` like the real
@@ -28,7 +30,7 @@ SGT alike, so a written opening above 10 cm is simulated at 10 cm in both.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,6 +219,22 @@ def _camera_focal(root: Path, width: int) -> float:
     return float(dataset_camera(root, width).intrinsics.fx)
 
 
+def masks_by_object(instances: np.ndarray | None, mask: np.ndarray, centres: np.ndarray
+                    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(selection, mask) pairs that measure each centre on the object under it: the object's own
+    mask in a scene of several objects (``instances``, 0 on the table), ``mask`` for a centre off
+    every object (a gap between objects) and for every centre without ``instances``."""
+    if instances is None:
+        yield np.ones(len(centres), bool), mask
+        return
+    h, w = instances.shape
+    u = np.clip(np.rint(centres[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.rint(centres[:, 1]).astype(int), 0, h - 1)
+    under = instances[v, u]
+    for object_id in np.unique(under):
+        yield under == object_id, mask if object_id == 0 else instances == object_id
+
+
 def opening_table(dataset_root: str | Path, scenes: Iterable[str] | None = None,
                   step: float = 0.25) -> OpeningTable:
     """Every grasp position of a Jacquard root with its closing width and depth.
@@ -243,13 +261,18 @@ def opening_table(dataset_root: str | Path, scenes: Iterable[str] | None = None,
             focal = _camera_focal(root, mask.shape[1])
         xy = np.array([[g.x, g.y] for g in groups])
         opening = np.array([g.opening for g in groups])
-        cw = closing_widths(mask, xy, np.array([g.theta for g in groups]), step, opening / 2.0)
+        theta = np.array([g.theta for g in groups])
+        width, kind = np.full(len(groups), np.nan), np.full(len(groups), KIND_OFF, dtype=np.int8)
+        instances = scene.instances if scene.has("instances") else None
+        for on, own in masks_by_object(instances, mask, xy):
+            cw = closing_widths(own, xy[on], theta[on], step, opening[on] / 2.0)
+            width[on], kind[on] = cw.width_px, cw.kind
         z = depth_at(scene.perfect_depth, xy) if scene.has("perfect_depth") else np.full(len(groups),
                                                                                           np.nan)
         cols["scene"] += [scene.name] * len(groups)
         cols["opening"].append(opening)
-        cols["width"].append(cw.width_px)
-        cols["kind"].append(cw.kind)
+        cols["width"].append(width)
+        cols["kind"].append(kind)
         cols["depth"].append(z)
         cols["focal"].append(np.full(len(groups), focal))
         jaws += [tuple(float(j * zi / focal * 100.0) for j in g.jaws)

@@ -11,7 +11,9 @@ drawn uniformly over the object mask, so that shapes without clean edge pairs ar
 The opening written for a candidate follows real Jacquard's (``opening_law="jacquard"``, see
 ``jacquard.annotate.openings`` and docs/openings.md): its closing width (the run of mask pixels
 through the centre along the closing direction) times the ratio of ``SamplerConfig.opening``
-(default exactly 1.5, the real median), in 1.5-px steps, not capped at the gripper. The simulated
+(default exactly 1.5, the real median), in 1.5-px steps, not capped at the gripper. In a scene of
+several objects (``instances``, the object ids) the run is that of the object under the centre
+(``OpeningLaw.clutter_width``): a neighbour touching it does not make it a wider object. The simulated
 gripper opens to at most its maximum whatever is written (``GripperGeometry.pregrasp_half_opening``,
 the same for annotation and SGT). Edge pairs wider than the gripper's opening less a clearance
 cannot be grasped and are dropped. ``opening_law="pair"``
@@ -27,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jacquard.annotate.openings import closing_widths, draw_ratios, written_openings
+from jacquard.annotate.openings import closing_widths, draw_ratios, masks_by_object, written_openings
 from jacquard.camera import Camera
 from jacquard.config.annotate import SamplerConfig
 from jacquard.grasp import Grasp
@@ -118,8 +120,10 @@ def _px_per_m(camera: Camera, depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
-                      rng: np.random.Generator, n: int | None = None) -> list[Grasp]:
-    """``n`` (default ``config.candidates``) edge-density candidates, the rest uniform on the mask."""
+                      rng: np.random.Generator, n: int | None = None,
+                      instances: np.ndarray | None = None) -> list[Grasp]:
+    """``n`` (default ``config.candidates``) edge-density candidates, the rest uniform on the mask
+    (``instances``: the object ids of a scene of several objects, for their openings)."""
     n = config.candidates if n is None else n
     pairs = edge_pairs(camera, depth, mask, config, rng)
     n_uniform = n if len(pairs) == 0 else round(n * config.uniform_fraction)
@@ -138,41 +142,59 @@ def sample_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, confi
             out += _grasps(camera, depth, config, centre, theta, dist * factor)
         else:
             ratios = draw_ratios(config.opening, rng, n_edge)
-            width = _closing_width(camera, depth, mask, config, centre, theta)
+            width = _closing_width(camera, depth, mask, config, centre, theta, instances)
             # A centre jittered off the object: its pair distance is its width.
             width = np.where(np.isfinite(width), width, dist)
             out += _grasps(camera, depth, config, centre, theta,
                            written_openings(config.opening, width, ratios, camera.width))
     if n_uniform:
-        out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True, width_mask=mask)
+        out += _uniform(camera, depth, mask, config, rng, n_uniform, on_mask=True, width_mask=mask,
+                        instances=instances)
     return out
 
 
 def draw_candidates(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
-                    rng: np.random.Generator) -> list[Grasp]:
-    """Candidates by the configured strategy."""
+                    rng: np.random.Generator, instances: np.ndarray | None = None) -> list[Grasp]:
+    """Candidates by the configured strategy (``instances``: see :func:`sample_candidates`)."""
     if config.strategy == "uniform":
-        return sample_uniform(camera, depth, config, rng, width_mask=mask)
-    return sample_candidates(camera, depth, mask, config, rng)
+        return sample_uniform(camera, depth, config, rng, width_mask=mask, instances=instances)
+    return sample_candidates(camera, depth, mask, config, rng, instances=instances)
 
 
 def sample_uniform(camera: Camera, depth: np.ndarray, config: SamplerConfig, rng: np.random.Generator,
                    n: int | None = None, mask: np.ndarray | None = None,
-                   width_mask: np.ndarray | None = None) -> list[Grasp]:
+                   width_mask: np.ndarray | None = None,
+                   instances: np.ndarray | None = None) -> list[Grasp]:
     """Baseline: centres uniform over the image (or the ``mask``), random angle.
 
     The opening follows the configured law where the centre lies on the object of ``width_mask``
-    (default ``mask``); elsewhere, and without a mask, it is uniform from 1 cm to the gripper's
-    maximum at the centre's depth.
+    (default ``mask``; ``instances``: the object ids of a scene of several objects); elsewhere, and
+    without a mask, it is uniform from 1 cm to the gripper's maximum at the centre's depth.
     """
     n = config.candidates if n is None else n
     return _uniform(camera, depth, mask, config, rng, n, on_mask=mask is not None,
-                    width_mask=mask if width_mask is None else width_mask)
+                    width_mask=mask if width_mask is None else width_mask, instances=instances)
 
 
 def _closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
-                   centre: np.ndarray, theta: np.ndarray) -> np.ndarray:
+                   centre: np.ndarray, theta: np.ndarray,
+                   instances: np.ndarray | None = None) -> np.ndarray:
     """Closing widths (px) of candidates as :func:`_grasps` will write them (NaN off the object).
+
+    With ``instances`` (and ``clutter_width="object"``) a centre on an object is measured on that
+    object's mask alone, a centre between objects on ``mask``.
+    """
+    if config.opening.clutter_width == "union":
+        instances = None
+    width = np.full(len(centre), np.nan)
+    for on, own in masks_by_object(instances, mask, centre):
+        width[on] = _mask_closing_width(camera, depth, own, config, centre[on], theta[on])
+    return width
+
+
+def _mask_closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
+                        centre: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Closing widths (px) on one mask.
 
     A centre in a gap counts when the object resumes on both sides within half the gripper's
     opening: the jaws can straddle it. With the ``mask-or-contact`` width, a mask run wider than
@@ -200,7 +222,7 @@ def _closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: 
 
 def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config: SamplerConfig,
              rng: np.random.Generator, n: int, on_mask: bool,
-             width_mask: np.ndarray | None = None) -> list[Grasp]:
+             width_mask: np.ndarray | None = None, instances: np.ndarray | None = None) -> list[Grasp]:
     if on_mask and mask is not None and mask.any():
         vs, us = np.nonzero(mask)
         pick = rng.integers(0, len(us), n)
@@ -212,7 +234,7 @@ def _uniform(camera: Camera, depth: np.ndarray, mask: np.ndarray | None, config:
     opening = opening_m * _px_per_m(camera, depth, centre)
     if config.opening_law != "pair" and width_mask is not None:
         ratios = draw_ratios(config.opening, rng, n)
-        width = _closing_width(camera, depth, width_mask, config, centre, theta)
+        width = _closing_width(camera, depth, width_mask, config, centre, theta, instances)
         law = written_openings(config.opening, np.nan_to_num(width, nan=1.0), ratios, camera.width)
         opening = np.where(np.isfinite(width), law, opening)
     return _grasps(camera, depth, config, centre, theta, opening, add_extra=False)

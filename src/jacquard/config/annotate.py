@@ -40,6 +40,11 @@ class OpeningLaw(BaseModel):
         "image width; real Jacquard: 1.5 px); 0 keeps the drawn value (5 decimals)")
     min_opening_px: float = Field(
         1.5, ge=0, description="smallest written opening at 1024 px (scaled with the image width)")
+    clutter_width: Literal["object", "union"] = Field(
+        "object", description="in a scene of several objects, the closing width of a centre on an "
+        "object is measured on that object's own mask (object), so a neighbour touching it along the "
+        "closing line does not widen it, or on the union of the objects (union: clutter datasets made "
+        "before 2026-12-23); a centre between objects is measured on the union either way (a gap)")
 
     @field_validator("ratio_quantiles")
     @classmethod

@@ -10,8 +10,9 @@ In the set (``output_settings``):
   ``./meshes`` are the same);
 * ``seed``, ``scenes_per_object``, ``resolution``;
 * ``clutter``: every field, for a run of several objects per scene (left out for one per scene, so a
-  dataset made before clutter existed has the same settings; so is ``physics.sleep``, which only
-  changes a model of several objects);
+  dataset made before clutter existed has the same settings; so are ``physics.sleep``, which only
+  changes a model of several objects, and ``annotation.sampler.opening.clutter_width``, which only
+  changes openings among several objects);
 * ``objects``: size law, range, unit, gripper fit, mass law, the decomposition's CoACD settings and
   simplification (``ObjectConfig``);
 * ``physics``, ``settle``, ``framing``, ``gripper``, ``trial``, ``annotation``: every field;
@@ -84,6 +85,7 @@ def output_settings(spec: str, config: GenerateConfig) -> dict[str, Any]:
     if not config.clutter.enabled:  # one object per scene: the settings as before clutter existed
         data.pop("clutter")
         data["physics"].pop("sleep")  # a one-object model never sleeps (sim.model.sleeps)
+        data["annotation"]["sampler"]["opening"].pop("clutter_width")  # no neighbours to measure apart
     render = data.pop("render")
     render.pop("enabled")
     return {"objects_spec": objects_spec(spec), **data, "render": render if config.render.enabled else None}

@@ -110,10 +110,10 @@ class GripperGeometry:
         return np.array([half_opening, self.jaw / 2, self.config.finger_length / 2])
 
     # --- MJCF ------------------------------------------------------------------------------------
-    def mjcf_body(self, awake: bool = False) -> str:
+    def mjcf_body(self, never_sleeps: bool = False) -> str:
         """The gripper subtree (to put inside <worldbody>); body and joint names are fixed.
 
-        ``awake``: the gripper is marked never to sleep (for a model with sleeping on: it moves by
+        ``never_sleeps``: the gripper is marked never to sleep (for a model with sleeping on: it moves by
         its controls, which must never find it frozen)."""
         c = self.config
         f = mjcf_floats(self.finger_half)
@@ -126,7 +126,7 @@ class GripperGeometry:
         finger_range = f'range="0 {self.max_half_opening!r}"'
         return f"""
     <body name="gripper_base" mocap="true" pos="0 0 2">
-      <body name="palm" gravcomp="1"{' sleep="never"' if awake else ''}>
+      <body name="palm" gravcomp="1"{' sleep="never"' if never_sleeps else ''}>
         <joint name="palm_x" axis="1 0 0" {slide}/>
         <joint name="palm_y" axis="0 1 0" {slide}/>
         <joint name="palm_z" axis="0 0 1" {slide}/>

@@ -114,7 +114,7 @@ def build_mjcf(
         if jaw is None:
             raise ModelError("a gripper model needs a jaw size")
         geom = GripperGeometry(gripper, jaw)
-        body, equality = geom.mjcf_body(awake=sleep), geom.mjcf_equality(p.solref)
+        body, equality = geom.mjcf_body(never_sleeps=sleep), geom.mjcf_equality(p.solref)
         actuators = geom.mjcf_actuators()
     return f"""<mujoco model="jacquard">
   <compiler angle="radian" autolimits="true" balanceinertia="true"/>
