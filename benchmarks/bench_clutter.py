@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_clutter.py [--objects builtin:8 | --set all|old|new] [--counts 1,3,5]
 [--scenes-per-object 1] [--resolution 256] [--candidates 500] [--seed 0] [--workers 2]
-[--out DIR] [--check-workers] [--json OUT]``
+[--out DIR] [--dedup-within image|object] [--check-workers] [--json OUT]``
 
 For each objects-per-scene count N (1: one object per scene, as real Jacquard), a geometry-only
 dataset of the same objects and the same number of scenes (``--scenes-per-object`` × the number of
@@ -48,7 +48,8 @@ from real_meshes import real_mesh_folder
 def config_for(count: int, args: argparse.Namespace) -> GenerateConfig:
     return GenerateConfig(seed=args.seed, scenes_per_object=args.scenes_per_object,
                           resolution=args.resolution, render={"enabled": False},
-                          annotation=AnnotationConfig(sampler=SamplerConfig(candidates=args.candidates)),
+                          annotation=AnnotationConfig(sampler=SamplerConfig(candidates=args.candidates),
+                                                      dedup_within=args.dedup_within),
                           clutter=ClutterConfig(objects_per_scene=count))
 
 
@@ -145,6 +146,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("/tmp/bench-clutter"))
+    ap.add_argument("--dedup-within", choices=("image", "object"), default="image",
+                    help="annotation.dedup_within (clutter only)")
     ap.add_argument("--check-workers", action="store_true")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()

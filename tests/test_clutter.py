@@ -65,6 +65,7 @@ def test_one_object_per_scene_keeps_the_settings_of_datasets_made_before_clutter
         return output_settings("builtin", config)["annotation"]["sampler"]["opening"]
     assert "clutter_width" not in opening(GenerateConfig())
     assert opening(clutter_config())["clutter_width"] == "object"
+    assert "dedup_within" not in output_settings("builtin", GenerateConfig())["annotation"]
 
 
 def test_scene_objects_are_drawn_by_the_scene_seed_without_repetition():

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
 
+from jacquard.annotate.annotate import dedup_for
 from jacquard.annotate.dedup import deduplicate
 from jacquard.annotate.sampler import edge_pairs, probability_map, sample_candidates, sample_uniform
 from jacquard.camera import jacquard_camera
-from jacquard.config.annotate import DedupConfig, SamplerConfig
+from jacquard.config.annotate import AnnotationConfig, DedupConfig, SamplerConfig
 from jacquard.grasp import Grasp, angle_difference
 
 
@@ -84,3 +85,20 @@ def test_dedup_hand_cases():
     assert deduplicate([Grasp(50, 50, 0, 25, 10), Grasp(54, 50, 0, 25, 10)], cfg, image_width=512) == [0]
     assert deduplicate([Grasp(50, 50, 0, 25, 10), Grasp(56, 50, 0, 25, 10)], cfg, image_width=512) == [0, 1]
     assert deduplicate([], cfg) == []
+
+
+def test_dedup_within_objects_keeps_a_grasp_beside_another_objects():
+    cfg = AnnotationConfig(dedup=DedupConfig(position_px=10, angle_deg=15, opening_px=20))
+    instances = np.zeros((200, 200), np.uint16)
+    instances[:, 90:100], instances[:, 100:110] = 1, 2  # two rods side by side
+    a, b, c = Grasp(97, 100, 0, 15, 20), Grasp(103, 100, 0, 15, 20), Grasp(98, 105, 0, 15, 20)
+    image = dedup_for(cfg, 1024, instances)  # the default: in the image
+    assert image.add(a) and image.covers(b) and not image.add(b)
+    per_object = dedup_for(cfg.model_copy(update={"dedup_within": "object"}), 1024, instances)
+    assert per_object.add(a) and not per_object.covers(b)
+    trial = per_object.copy()  # what greedy dedup would do, tried without changing the original
+    assert trial.add(b) and not per_object.covers(b) and trial.covers(b)
+    assert per_object.covers(c) and not per_object.add(c)  # on rod 1 again: a duplicate of a
+    # One object: the image is the object, whatever the setting.
+    one = dedup_for(cfg.model_copy(update={"dedup_within": "object"}), 1024, None)
+    assert one.add(a) and not one.add(b)

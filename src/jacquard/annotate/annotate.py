@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from jacquard.annotate.dedup import FailedRegions, KeptGrasps
+from jacquard.annotate.dedup import FailedRegions, KeptGrasps, KeptGraspsByObject
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
 from jacquard.config.annotate import AnnotationConfig
@@ -80,6 +80,20 @@ def top_up_sizes(config: AnnotationConfig) -> list[int]:
     return [min(config.chunk, extra - n) for n in range(0, extra, config.chunk)]
 
 
+def dedup_for(config: AnnotationConfig, image_width: int, instances: np.ndarray | None
+              ) -> KeptGrasps | KeptGraspsByObject:
+    """Pass 1's dedup: in the image, or (``dedup_within="object"``, several objects) among the grasps
+    centred on the same object of ``instances`` (0, between objects, is one more key)."""
+    if instances is None or config.dedup_within == "image":
+        return KeptGrasps(config.dedup, image_width)
+    h, w = instances.shape
+
+    def under(g: Grasp) -> int:
+        return int(instances[min(max(round(g.y), 0), h - 1), min(max(round(g.x), 0), w - 1)])
+
+    return KeptGraspsByObject(config.dedup, image_width, under)
+
+
 class SceneCandidates:
     """A scene's candidates in trial order: the first draw, then top-up draws.
 
@@ -132,7 +146,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     sizes = sorted(gripper.jaw_sizes)
     first = min(sizes, key=lambda s: abs(s - config.first_jaw_m))
 
-    instances = scene.instances if scene.cluttered else None  # openings are measured per object
+    instances = scene.instances if scene.cluttered else None  # openings (and dedup) per object
 
     def draw(n: int) -> list[Grasp]:
         sampler = config.sampler.model_copy(update={"candidates": n})
@@ -213,7 +227,7 @@ def annotate_scene(scene: Scene, rng: np.random.Generator,
     # them a success) the candidate is not simulated: the regions where nothing holds are most of
     # pass 1's cost on real meshes. Only earlier chunks count, so the labels do not depend on batch.
     results: list = []
-    kept_grasps = KeptGrasps(config.dedup, camera.width)
+    kept_grasps = dedup_for(config, camera.width, instances)
     failed_regions = FailedRegions(config.skip_failed_regions, config.failed_region, camera.width)
     kept: list[tuple[Grasp, GraspPose]] = []
     kept_objects: list[int | None] = []  # the object each kept position lifted

@@ -3,7 +3,7 @@ rectangles), and the regions where trials failed, which pass 1 does not simulate
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -62,6 +62,31 @@ class KeptGrasps(GraspSet):
             return False
         self.append(grasp)
         return True
+
+
+class KeptGraspsByObject:
+    """Greedy dedup within each object of a scene of several objects: a grasp duplicates only the
+    kept grasps with its key (the object under its centre), so the key is known before the trial
+    and a covered candidate can still be skipped unsimulated."""
+
+    def __init__(self, config: DedupConfig, image_width: int, key: Callable[[Grasp], int]) -> None:
+        self._config, self._width, self._key = config, image_width, key
+        self._kept: dict[int, KeptGrasps] = {}
+
+    def covers(self, grasp: Grasp) -> bool:
+        kept = self._kept.get(self._key(grasp))
+        return kept is not None and kept.covers(grasp)
+
+    def add(self, grasp: Grasp) -> bool:
+        key = self._key(grasp)
+        if key not in self._kept:
+            self._kept[key] = KeptGrasps(self._config, self._width)
+        return self._kept[key].add(grasp)
+
+    def copy(self) -> KeptGraspsByObject:
+        other = KeptGraspsByObject(self._config, self._width, self._key)
+        other._kept = {k: v.copy() for k, v in self._kept.items()}
+        return other
 
 
 class FailedRegions:

@@ -147,4 +147,9 @@ class AnnotationConfig(BaseModel):
         "opening factor), px at 1024 px and scaled with the image (docs/trial.md; empty: off)")
     robust_moves_other_jaws: int = Field(
         1, ge=0, description="pass 2's jaw sizes are checked with the first this many robust_moves only")
+    dedup_within: Literal["image", "object"] = Field(
+        "image", description="in a scene of several objects, near-duplicates are removed in the image "
+        "(image: two rectangles within `dedup` are one grasp whichever object they meet) or among the "
+        "rectangles centred on the same object (object: the object under the centre, so a grasp beside "
+        "another object's is kept); one object: the same either way")
     threads: int = Field(0, ge=0, description="mujoco.rollout threads (0: the calling thread only)")

@@ -11,8 +11,8 @@ In the set (``output_settings``):
 * ``seed``, ``scenes_per_object``, ``resolution``;
 * ``clutter``: every field, for a run of several objects per scene (left out for one per scene, so a
   dataset made before clutter existed has the same settings; so are ``physics.sleep``, which only
-  changes a model of several objects, and ``annotation.sampler.opening.clutter_width``, which only
-  changes openings among several objects);
+  changes a model of several objects, and ``annotation.sampler.opening.clutter_width`` and
+  ``annotation.dedup_within``, which only change labels among several objects);
 * ``objects``: size law, range, unit, gripper fit, mass law, the decomposition's CoACD settings and
   simplification (``ObjectConfig``);
 * ``physics``, ``settle``, ``framing``, ``gripper``, ``trial``, ``annotation``: every field;
@@ -86,6 +86,7 @@ def output_settings(spec: str, config: GenerateConfig) -> dict[str, Any]:
         data.pop("clutter")
         data["physics"].pop("sleep")  # a one-object model never sleeps (sim.model.sleeps)
         data["annotation"]["sampler"]["opening"].pop("clutter_width")  # no neighbours to measure apart
+        data["annotation"].pop("dedup_within")  # one object: the image is the object
     render = data.pop("render")
     render.pop("enabled")
     return {"objects_spec": objects_spec(spec), **data, "render": render if config.render.enabled else None}
