@@ -10,7 +10,8 @@ of them; each written row records which (``Annotation.objects``), and a success 
 robust moves, its other jaw sizes) only when it lifts that same object. Candidates are drawn over
 the union of the objects, each written opening follows the width of the object under its centre
 (``OpeningLaw.clutter_width``), and dedup is in the image as for one object (two grasps a few
-pixels and degrees apart are one grasp, whichever object they meet).
+pixels and degrees apart are one grasp, whichever object they meet) unless
+``AnnotationConfig.dedup_within`` is ``"object"`` (among the grasps centred on the same object).
 """
 
 from __future__ import annotations
