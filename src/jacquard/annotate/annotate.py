@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from jacquard.annotate.dedup import FailedRegions, KeptGrasps, KeptGraspsByObject
+from jacquard.annotate.openings import objects_under
 from jacquard.annotate.sampler import draw_candidates
 from jacquard.camera import Camera
 from jacquard.config.annotate import AnnotationConfig
@@ -87,12 +88,8 @@ def dedup_for(config: AnnotationConfig, image_width: int, instances: np.ndarray 
     centred on the same object of ``instances`` (0, between objects, is one more key)."""
     if instances is None or config.dedup_within == "image":
         return KeptGrasps(config.dedup, image_width)
-    h, w = instances.shape
-
-    def under(g: Grasp) -> int:
-        return int(instances[min(max(round(g.y), 0), h - 1), min(max(round(g.x), 0), w - 1)])
-
-    return KeptGraspsByObject(config.dedup, image_width, under)
+    return KeptGraspsByObject(config.dedup, image_width,
+                              lambda g: int(objects_under(instances, [g.x, g.y])[0]))
 
 
 class SceneCandidates:

@@ -219,6 +219,16 @@ def _camera_focal(root: Path, width: int) -> float:
     return float(dataset_camera(root, width).intrinsics.fx)
 
 
+def objects_under(instances: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """The object id (``_instances.png``, 0 on the table) at each centre's nearest pixel, centres
+    outside the image clipped to its border."""
+    h, w = instances.shape
+    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+    u = np.clip(np.rint(centres[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.rint(centres[:, 1]).astype(int), 0, h - 1)
+    return instances[v, u]
+
+
 def masks_by_object(instances: np.ndarray | None, mask: np.ndarray, centres: np.ndarray
                     ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(selection, mask) pairs that measure each centre on the object under it: the object's own
@@ -227,10 +237,7 @@ def masks_by_object(instances: np.ndarray | None, mask: np.ndarray, centres: np.
     if instances is None:
         yield np.ones(len(centres), bool), mask
         return
-    h, w = instances.shape
-    u = np.clip(np.rint(centres[:, 0]).astype(int), 0, w - 1)
-    v = np.clip(np.rint(centres[:, 1]).astype(int), 0, h - 1)
-    under = instances[v, u]
+    under = objects_under(instances, centres)
     for object_id in np.unique(under):
         yield under == object_id, mask if object_id == 0 else instances == object_id
 

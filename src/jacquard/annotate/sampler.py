@@ -186,15 +186,17 @@ def _closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: 
     """
     if config.opening.clutter_width == "union":
         instances = None
+    height = height_field(camera, depth)  # once per draw, whatever the number of objects
     width = np.full(len(centre), np.nan)
     for on, own in masks_by_object(instances, mask, centre):
-        width[on] = _mask_closing_width(camera, depth, own, config, centre[on], theta[on])
+        width[on] = _mask_closing_width(camera, depth, own, config, centre[on], theta[on], height)
     return width
 
 
 def _mask_closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, config: SamplerConfig,
-                        centre: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Closing widths (px) on one mask.
+                        centre: np.ndarray, theta: np.ndarray,
+                        height: np.ndarray) -> np.ndarray:
+    """Closing widths (px) on one mask (``height``: :func:`height_field` of ``depth``).
 
     A centre in a gap counts when the object resumes on both sides within half the gripper's
     opening: the jaws can straddle it. With the ``mask-or-contact`` width, a mask run wider than
@@ -209,7 +211,6 @@ def _mask_closing_width(camera: Camera, depth: np.ndarray, mask: np.ndarray, con
     mask_width = closing_widths(mask, centre, angle, gap_reach=reach).width_px
     if law.width == "mask":
         return mask_width
-    height = height_field(camera, depth)
     u = np.rint(centre[:, 0]).astype(int)
     v = np.rint(centre[:, 1]).astype(int)
     contact = closing_widths(mask, centre, angle, gap_reach=reach, height=height,
