@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -20,10 +21,11 @@ from jacquard.grasp import DOWN, DepthView, Grasp, GraspPose, trial_pose
 from jacquard.scene import SceneRecord
 from jacquard.sgt.predictions import Prediction
 from jacquard.sgt.report import evaluate_sgt
-from jacquard.sim.reject import GUARD_PROBE
+from jacquard.sim import reject
+from jacquard.sim.reject import FEW_HULLS, GUARD_PROBE
 from jacquard.sim.script import Outcome
 from jacquard.sim.trial import GraspSimulator, SceneState, run_trials
-from tests.sim_shapes import bench, box, on_plane
+from tests.sim_shapes import bench, box, boxes, on_plane
 
 V1 = TrialConfig(approach_axis="surface_normal", grasp_height="centre_pixel", guarded_approach=False)
 CUBE = 0.05
@@ -153,3 +155,40 @@ def test_an_old_trial_dataset_is_judged_with_its_own_trial(tmp_path):
     assert preds
     report = evaluate_sgt(out, preds)
     assert report.successes == report.trials == len(preds)
+
+
+def test_the_precheck_leaves_out_far_hulls_without_changing_a_verdict(monkeypatch):
+    """A staircase of 30 box hulls (more than ``FEW_HULLS``): top-down grasps over its whole length,
+    with every opening from empty to wide, get the same outcome and the same stopping height with
+    the bounding-sphere filter as with every pair handed to MuJoCo, while far fewer pairs are."""
+    steps = 30
+    parts = [((0.01, 0.04, 0.01 + 0.002 * i), (0.01 * i, 0.0, 0.001 * i)) for i in range(steps)]
+    stairs = boxes("stairs", parts)
+    assert len(stairs.hulls) > FEW_HULLS
+    pose = on_plane(stairs)
+    grasps = [GraspPose([x, 0.0, 0.03 + 0.001 * i], [0, 0, -1], [1, 0, 0], opening, 0.02)
+              for i, x in enumerate(np.linspace(-0.02, 0.31, 23)) for opening in (0.005, 0.02, 0.06)]
+
+    def verdicts() -> list[tuple]:
+        sim = GraspSimulator(stairs, 0.02)
+        out = []
+        for g in grasps:
+            outcome, plan = sim.precheck.admit(pose, sim.plan(g))
+            out.append((outcome, plan.mocap_pos.tobytes(), plan.depth))
+        return out
+
+    calls = {"n": 0}
+    real = mujoco.mj_geomDistance
+
+    def counted(*args):
+        calls["n"] += 1
+        return real(*args)
+
+    monkeypatch.setattr(mujoco, "mj_geomDistance", counted)
+    filtered, filtered_calls = verdicts(), calls["n"]
+    monkeypatch.setattr(reject, "FEW_HULLS", 10**6)  # every pair to MuJoCo
+    calls["n"] = 0
+    every_pair = verdicts()
+    assert filtered == every_pair
+    assert {v[0] for v in filtered} >= {None, Outcome.REJECTED_EMPTY}  # both verdicts are exercised
+    assert calls["n"] > 3 * filtered_calls

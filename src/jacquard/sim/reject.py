@@ -32,6 +32,10 @@ pose and the grasp is
 Distances are MuJoCo's own convex distances (``mj_geomDistance``, native CCD) between the model's
 geoms after ``mj_kinematics``, so the check sees exactly the shapes the dynamics collides. The check
 works on a private copy of the model, because the sweep box is resized to each grasp's opening.
+A pair whose bounding spheres are farther apart than the distance asked for is not handed to
+MuJoCo (:meth:`Precheck._near`): its distance is beyond that bound, which is what MuJoCo would
+answer, so the result is the same while a pile of scanned objects (hundreds of hulls) costs a few
+calls per placement instead of hundreds.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ from jacquard.sim.settle import ScenePoses, poses_qpos
 MIN_SWEEP_STEP = 0.0005  # m: the sweep's shortest step, for a zero collision tolerance
 GUARD_PROBE = 0.0005  # m: the guarded approach's step once it touches something (its stop resolution)
 FACE_AHEAD = 0.9  # a probe step that deepens the contact by this share of itself meets a face head-on
+SPHERE_SLACK = 1e-6  # m: pairs are left out only when their bounding spheres are this much beyond the bound
+FEW_HULLS = 16  # up to this many hulls every pair goes to MuJoCo (the sphere test would cost more)
 
 
 class Precheck:
@@ -64,6 +70,8 @@ class Precheck:
         self.layout = layout
         self.geometry = geometry
         self.config = config
+        self.hulls = np.asarray(layout.hull_geoms, dtype=int)
+        self.hull_list = list(layout.hull_geoms)
 
     def __call__(self, scene: ScenePoses, plan: Plan) -> Outcome | None:
         """The rejection outcome for this grasp, or None when it may be simulated."""
@@ -142,7 +150,7 @@ class Precheck:
         m, d, lay = self.model, self.data, self.layout
         need = -self.config.min_overlap
         return any(mujoco.mj_geomDistance(m, d, lay.between_geom, h, 0.0, None) < need
-                   for h in lay.hull_geoms)
+                   for h in self._near(lay.between_geom, 0.0))
 
     def _penetration(self) -> float:
         """The deepest penetration of a finger or the palm into the plane or a hull (0 when free), m."""
@@ -189,8 +197,22 @@ class Precheck:
         hull, lazily, so that a penetration found early ends the check."""
         m, d, lay = self.model, self.data, self.layout
         for g in lay.gripper_geoms:
-            for o in (lay.plane_geom, *lay.hull_geoms):
+            yield mujoco.mj_geomDistance(m, d, g, lay.plane_geom, distmax, None)
+            near = self._near(g, distmax)
+            for o in near:
                 yield mujoco.mj_geomDistance(m, d, g, o, distmax, None)
+            if len(near) < len(self.hulls):
+                yield distmax  # what MuJoCo answers for the pairs left out
+
+    def _near(self, geom: int, distmax: float) -> list[int]:
+        """The hulls whose bounding spheres come within ``distmax`` of ``geom``'s (after
+        ``mj_kinematics``): the only ones that can be nearer than ``distmax``."""
+        if len(self.hulls) <= FEW_HULLS:
+            return self.hull_list
+        m, d = self.model, self.data
+        gaps = (np.linalg.norm(d.geom_xpos[self.hulls] - d.geom_xpos[geom], axis=1)
+                - m.geom_rbound[self.hulls] - m.geom_rbound[geom])
+        return self.hulls[gaps <= distmax + SPHERE_SLACK].tolist()
 
     def _collides(self) -> bool:
         """Does a finger or the palm penetrate the plane or a hull (beyond the tolerance)?"""
