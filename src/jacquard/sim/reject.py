@@ -41,7 +41,7 @@ calls per placement instead of hundreds.
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import mujoco
 import numpy as np
@@ -71,7 +71,6 @@ class Precheck:
         self.geometry = geometry
         self.config = config
         self.hulls = np.asarray(layout.hull_geoms, dtype=int)
-        self.hull_list = list(layout.hull_geoms)
 
     def __call__(self, scene: ScenePoses, plan: Plan) -> Outcome | None:
         """The rejection outcome for this grasp, or None when it may be simulated."""
@@ -204,11 +203,11 @@ class Precheck:
             if len(near) < len(self.hulls):
                 yield distmax  # what MuJoCo answers for the pairs left out
 
-    def _near(self, geom: int, distmax: float) -> list[int]:
+    def _near(self, geom: int, distmax: float) -> Sequence[int]:
         """The hulls whose bounding spheres come within ``distmax`` of ``geom``'s (after
         ``mj_kinematics``): the only ones that can be nearer than ``distmax``."""
         if len(self.hulls) <= FEW_HULLS:
-            return self.hull_list
+            return self.layout.hull_geoms
         m, d = self.model, self.data
         gaps = (np.linalg.norm(d.geom_xpos[self.hulls] - d.geom_xpos[geom], axis=1)
                 - m.geom_rbound[self.hulls] - m.geom_rbound[geom])
