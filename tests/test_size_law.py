@@ -100,6 +100,34 @@ def test_graspable_width_is_the_thin_part() -> None:
     assert graspable_width(trimesh.util.concatenate([disc, handle])) == pytest.approx(0.05, rel=0.05)
 
 
+def test_a_slab_is_gripped_across_its_footprint_not_its_thickness() -> None:
+    # A book-like slab lying flat: its thin edges are under 5% of its surface, but a gripper from
+    # above can only close across its footprint's shorter side, never across its 2 cm thickness.
+    assert graspable_width(trimesh.creation.box((1.0, 0.8, 0.02))) == pytest.approx(0.8, rel=1e-3)
+    # Its own sides only, however few: a sheet with no sideways surface at all is as wide as it is long.
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 0.5, 0], [0, 0.5, 0]], [[0, 1, 2], [0, 2, 3]])
+    assert graspable_width(sheet) == pytest.approx(1.0)
+
+
+def wedge(length: float, base: float, height: float) -> trimesh.Trimesh:
+    """A prism along z over the right triangle (0, 0), (base, 0), (0, height): a thin ramp."""
+    tri = [(0.0, 0.0), (base, 0.0), (0.0, height)]
+    vertices = [(x, y, z) for z in (0.0, length) for x, y in tri]
+    faces = [[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5]]
+    mesh = trimesh.Trimesh(vertices, faces, process=True)
+    trimesh.repair.fix_normals(mesh)
+    return mesh
+
+
+def test_pads_hold_only_where_the_far_surface_faces_back() -> None:
+    # A ramp 11° steep: across its tall back face the far side is the slope, which pads squeeze the
+    # ramp out of; the only span with opposing faces is end to end.
+    ramp = wedge(1.0, 0.5, 0.1)
+    assert graspable_width(ramp) == pytest.approx(1.0, rel=1e-3)
+    # A block of the same bounding box has a front face opposite its back: gripped across it.
+    assert graspable_width(trimesh.creation.box((0.5, 0.1, 1.0))) == pytest.approx(0.5, rel=1e-3)
+
+
 def test_a_wall_is_gripped_only_where_fingers_reach_both_its_sides() -> None:
     # An open tube: fingers come down inside and outside it, so its 2 cm wall is what they span.
     tube = trimesh.creation.annulus(r_min=0.48, r_max=0.5, height=0.4, sections=64)

@@ -33,6 +33,12 @@ GRASPABLE_QUANTILE = 0.05  # the thinnest 5% of the surface (by area) is where a
 THICKNESS_SAMPLES = 2000
 SIDEWAYS_COS = 0.5  # surfaces within 60° of the thinnest axis face up or down at rest
 FINGER_GAP = 1e-3  # a finger beside a surface, as a share of the longest side
+MAX_SAMPLE_FACTOR = 16  # a flat object's sideways surface is sampled with up to this many × the points
+# Pads closing along a span hold only where the far surface faces back along it. A point contact of
+# friction 1 (the pads', GripperConfig.finger_friction) holds within 45°; a flat pad lets the object
+# turn into it as it closes, and trials hold bread and a duck at sizes a 45° rule turns down, so the
+# rule allows 60° (docs/objects.md, "Pads that face each other").
+ANTIPODAL_COS = 0.5  # cos 60°
 _GRID_CELLS = 250_000
 _MIN_CELLS_PER_AXIS = 12
 
@@ -179,23 +185,23 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
     The local thickness at a surface point is the distance to the nearest surface along its normal,
     either way (a ray inwards crosses a solid wall; outwards, from a cavity's wall, it crosses the
     cavity), which is what a parallel gripper must span there. Grasps are seen from above, so they
-    close roughly horizontally, and an object comes to rest on its flattest side: surfaces facing
-    along the object's thinnest principal axis (within 60°) are left out, since a cereal box lying
-    flat cannot be grasped across its thickness. A span counts only where a finger can stand on both
-    its sides, coming down that axis from one way or the other (:func:`open_along`): a closed can's
-    shell or the face between two overlapping pieces is crossed, not gripped, so the ray goes on to
-    the next surface with open space beyond it. A low quantile by area, not the minimum, so that a
-    sliver or a sharp edge does not make a big object look graspable. Deterministic (fixed sample
-    seed); in the mesh's units.
+    close roughly horizontally, and an object comes to rest on its flattest side: only surfaces
+    facing sideways count (more than 60° from the object's thinnest principal axis), since a book
+    lying flat cannot be grasped across its thickness. A flat object has little sideways surface, so
+    more points are drawn until enough of it is sampled; one with none at all is a sheet, as wide as
+    it is long. A span counts only where a finger can stand on both its sides, coming down that axis
+    from one way or the other (:func:`open_along`): a closed can's shell or the face between two
+    overlapping pieces is crossed, not gripped, so the ray goes on to the next surface with open
+    space beyond it. And only where the far surface faces back along the span within the pads'
+    friction cone (``ANTIPODAL_COS``): two pads pressing on a rounded corner from across a box squeeze
+    it out, they do not hold it. A low quantile by area, not the minimum, so that a sliver or a sharp
+    edge does not make a big object look graspable. Deterministic (fixed sample seeds); in the mesh's
+    units.
     """
-    points, faces = trimesh.sample.sample_surface(mesh, samples, seed=0)
-    normals = mesh.face_normals[faces]
-    spread = np.cov((points - points.mean(axis=0)).T)
-    thinnest = np.linalg.eigh(spread)[1][:, 0]
-    sideways = np.abs(normals @ thinnest) < SIDEWAYS_COS
-    if sideways.sum() >= samples // 10:
-        points, normals = points[sideways], normals[sideways]
     scale = float(np.ptp(mesh.vertices, axis=0).max())
+    points, normals, thinnest = sideways_samples(mesh, samples)
+    if not len(points):  # nothing faces sideways: a sheet; as wide as it is long
+        return scale
     eps = 1e-4 * scale
     beside = FINGER_GAP * scale  # where a finger touching the surface stands
     hits = np.full(len(points), np.inf)
@@ -204,15 +210,33 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
         starts = np.flatnonzero(open_along(mesh, points - directions * beside, thinnest))
         ahead = directions[starts]
         origins = points[starts] + ahead * eps  # rays only where a finger can start
-        where, ray, _ = mesh.ray.intersects_location(origins, ahead, multiple_hits=True)
+        where, ray, tri = mesh.ray.intersects_location(origins, ahead, multiple_hits=True)
         distance = np.einsum("ij,ij->i", where - origins[ray], ahead[ray]) + eps
-        spans = distance > eps
+        facing = np.abs(np.einsum("ij,ij->i", mesh.face_normals[tri], ahead[ray])) >= ANTIPODAL_COS
+        spans = (distance > eps) & facing
         where, point, distance = where[spans], starts[ray[spans]], distance[spans]  # point: index into points
         ends_open = open_along(mesh, where + directions[point] * beside, thinnest)
         np.minimum.at(hits, point[ends_open], distance[ends_open])
-    if not np.isfinite(hits).any():  # nothing opposite anywhere: a sheet; as wide as it is long
+    if not np.isfinite(hits).any():  # nothing opposite anywhere: as wide as it is long
         return scale
     return float(np.quantile(np.where(np.isfinite(hits), hits, scale), quantile))
+
+
+def sideways_samples(mesh: trimesh.Trimesh, samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points and normals of the sideways surfaces (uniform by area; at least ``samples // 10`` of
+    them where up to ``MAX_SAMPLE_FACTOR`` × ``samples`` draws find that many), and the thinnest
+    principal axis of the whole surface (the resting axis)."""
+    points, faces = trimesh.sample.sample_surface(mesh, samples, seed=0)
+    thinnest = np.linalg.eigh(np.cov((points - points.mean(axis=0)).T))[1][:, 0]
+    normals = mesh.face_normals[faces]
+    sideways = np.abs(normals @ thinnest) < SIDEWAYS_COS
+    wanted = samples // 10
+    if sideways.sum() < wanted:
+        factor = min(MAX_SAMPLE_FACTOR, int(np.ceil(wanted / max(int(sideways.sum()), 1))))
+        points, faces = trimesh.sample.sample_surface(mesh, samples * factor, seed=1)
+        normals = mesh.face_normals[faces]
+        sideways = np.abs(normals @ thinnest) < SIDEWAYS_COS
+    return points[sideways], normals[sideways], thinnest
 
 
 def open_along(mesh: trimesh.Trimesh, places: np.ndarray, axis: np.ndarray) -> np.ndarray:
