@@ -192,9 +192,9 @@ def graspable_width(mesh: trimesh.Trimesh, quantile: float = GRASPABLE_QUANTILE,
     it is long. A span counts only where a finger can stand on both its sides, coming down that axis
     from one way or the other (:func:`open_along`): a closed can's shell or the face between two
     overlapping pieces is crossed, not gripped, so the ray goes on to the next surface with open
-    space beyond it. And only where the far surface faces back along the span within the pads'
-    friction cone (``ANTIPODAL_COS``): two pads pressing on a rounded corner from across a box squeeze
-    it out, they do not hold it. A low quantile by area, not the minimum, so that a sliver or a sharp
+    space beyond it. And only where the far surface faces back along the span within 60°
+    (``ANTIPODAL_COS``): two pads pressing on a rounded corner from across a box squeeze it out, they
+    do not hold it. A low quantile by area, not the minimum, so that a sliver or a sharp
     edge does not make a big object look graspable. Deterministic (fixed sample seeds); in the mesh's
     units.
     """
