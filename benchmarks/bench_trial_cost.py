@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import heapq
+import itertools
 import time
 from pathlib import Path
 
@@ -78,17 +79,13 @@ def merge_hulls(hulls: list[np.ndarray], budget: int) -> list[np.ndarray]:
         added = ConvexHull(np.concatenate([pieces[a], pieces[b]])).volume - volume[a] - volume[b]
         heapq.heappush(heap, (added, a, b))
 
-    ids = sorted(pieces)
-    for k, a in enumerate(ids):
-        for b in ids[k + 1:]:
-            consider(a, b)
+    for a, b in itertools.combinations(sorted(pieces), 2):
+        consider(a, b)
     new = len(hulls)
     while len(pieces) > budget:
         if not heap:  # no neighbours left: any pair
-            ids = sorted(pieces)
-            for k, a in enumerate(ids):
-                for b in ids[k + 1:]:
-                    consider(a, b, near=False)
+            for a, b in itertools.combinations(sorted(pieces), 2):
+                consider(a, b, near=False)
         _, a, b = heapq.heappop(heap)
         if a not in pieces or b not in pieces:
             continue
