@@ -34,10 +34,18 @@ drifts over minutes.
 
 CPU seconds per scene, all stages: each object is decomposed first into an empty hull cache (CPU
 seconds of this process and its CoACD children), and that cost is shared among Jacquard's 4.69 scenes
-per object (54,485 scenes of 11,619 objects); the scenes' own stages are the worker's CPU seconds
-of the 1-worker-on-1-CPU run (target: ≤ 10 s at 1024²). ``--before JSON`` (overrides of the
-settings, e.g. ``'{"annotation": {"dedup": {"position_px": 12}}}'``) adds a run of 1 worker on 1 CPU
-with those settings to every round, its stages printed beside the default's.
+per object (54,485 scenes of 11,619 objects), and so is what a worker pays once per object: its
+``prepare`` and ``store`` stages (loading, normalising and sizing the mesh, its mass properties, its
+store entry) and, where an object has several scenes, what its first render costs more than its
+later ones (Cycles keeps the object's BVH and shaders between its scenes); the scenes' own stages
+are the rest of the worker's CPU seconds of the 1-worker-on-1-CPU run (target: ≤ 10 s at 1024²).
+``--before JSON`` (overrides of the settings, e.g. ``'{"annotation": {"dedup": {"position_px":
+12}}}'``) adds a run of 1 worker on 1 CPU with those settings to every round, its stages printed
+beside the default's.
+
+This host's speed drifts from day to day (the same scenes, file for file, have taken 0.7–1.0 × the
+CPU seconds of another day), so the ceiling's reference workload alone on one core is printed too:
+compare days in units of it, or rerun the baseline in the same run (``--before``).
 
 Projected cost of a Jacquard-size run (54,485 scenes): from those CPU seconds, and from the wall time
 of the largest worker count (median wall seconds × workers / scenes: what this machine's cores
@@ -112,16 +120,27 @@ def trial_workload(candidates: int = 100, spec: str = "builtin:5", index: int = 
     return time.perf_counter() - t0
 
 
-def machine_ceiling(processes: int, rounds: int = 3) -> float:
-    """How much faster ``processes`` processes get the same trials done than one (median of rounds)."""
-    ratios = []
+@dataclass(frozen=True)
+class Ceiling:
+    """How much faster ``processes`` busy processes get the same trials done than one (median of
+    rounds), and the seconds one alone takes: this host's speed on the day, by which runs of
+    different days compare (a shared virtual machine's core speed drifts by tens of percent)."""
+
+    ratio: float
+    alone_s: float
+
+
+def machine_ceiling(processes: int, rounds: int = 3) -> Ceiling:
+    """The :class:`Ceiling` of ``processes`` processes, from the same trial workload."""
+    ratios, alone_s = [], []
     with multiprocessing.get_context("spawn").Pool(processes) as pool:
         pool.map(trial_workload, [5] * processes, chunksize=1)  # imports, object and models
         for _ in range(rounds):
             alone = pool.apply(trial_workload)
             together = max(pool.map(trial_workload, [100] * processes, chunksize=1))
             ratios.append(processes * alone / together)
-    return float(np.median(ratios))
+            alone_s.append(alone)
+    return Ceiling(float(np.median(ratios)), float(np.median(alone_s)))
 
 
 def stage_means(summary: GenerateSummary) -> dict[str, float]:
@@ -246,7 +265,9 @@ def main() -> None:
                   f"{cpu:.1f} s/scene (worker processes); load average {os.getloadavg()[0]:.2f}",
                   flush=True)
 
-    ceiling = (ceiling_before + machine_ceiling(top)) / 2
+    ceiling_after = machine_ceiling(top)
+    ceiling = (ceiling_before.ratio + ceiling_after.ratio) / 2
+    reference_s = (ceiling_before.alone_s + ceiling_after.alone_s) / 2
     print("\nseconds per scene by stage (round 0, mean over the scenes):")
     shown = [run for run in dict.fromkeys((Run(1, 1), Run(1, 1, True), Run(1, ncpu))) if run in timings]
     means = {run: stage_means(timings[run][0].summary) for run in shown}
@@ -288,7 +309,10 @@ def main() -> None:
             print(f"speed-up {Run(1, ncpu).label} → {run.label}: {x:.2f}× (median of rounds: "
                   f"{listed(per_round)})")
     print(f"this machine's own ceiling, {top} busy processes vs 1: {ceiling:.2f}× "
-          f"(before the runs {ceiling_before:.2f}×, after {2 * ceiling - ceiling_before:.2f}×)")
+          f"(before the runs {ceiling_before.ratio:.2f}×, after {ceiling_after.ratio:.2f}×)")
+    print(f"this host's speed today: the reference trial workload (the built-in ring, 100 candidates) "
+          f"takes {reference_s:.2f} s on one core (before the runs {ceiling_before.alone_s:.2f}, after "
+          f"{ceiling_after.alone_s:.2f}); compare CPU seconds of other days in units of it")
     if top > 1:
         x, _ = speedup(one, scaling[-1])
         print(f"speed-up {one.label} → {scaling[-1].label} / ceiling: {x / ceiling:.0%}")
@@ -299,17 +323,57 @@ def main() -> None:
           f"{JACQUARD_SCENES * core_s / 3600:,.0f} core-hours "
           f"({JACQUARD_SCENES * core_s / 3600 / 24 / top:,.1f} days on {top} cores)")
     if Run(1, 1) in timings:
-        cpu = all_stages_cpu(decomposition, timings[Run(1, 1)][0].summary)
+        cpu = all_stages_cpu(decomposition, timings[Run(1, 1)][0].summary).total
         print(f"projected from CPU seconds per scene, all stages ({cpu:.1f} s): "
               f"{JACQUARD_SCENES * cpu / 3600:,.0f} core-hours ({JACQUARD_SCENES * cpu / 3600 / 16:,.1f} h "
               f"on 16 cores)")
 
 
-def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) -> float:
-    """Mean worker CPU seconds per scene plus each object's decomposition shared among Jacquard's
-    scenes per object."""
-    share = float(np.mean(list(decomposition.values()))) * JACQUARD_OBJECTS / JACQUARD_SCENES
-    return float(np.mean([s.cpu_seconds for s in summary.ran])) + share
+# Stages a worker pays once per object (its first scene of the object), not once per scene.
+PER_OBJECT_STAGES = ("prepare", "store")
+
+
+@dataclass(frozen=True)
+class CpuPerScene:
+    """CPU seconds per scene of a Jacquard-size run, from a run's scenes: what each scene pays, and
+    what each object pays once, shared among Jacquard's 4.69 scenes per object: its preparation and
+    store entry, its decomposition, and what its first render costs more than the next ones (Cycles
+    keeps an object's BVH and shaders between its scenes; measured only where an object has several
+    scenes)."""
+
+    scene: float  # the worker's CPU per scene less what its object pays once
+    per_object: float  # preparation, store entry and first-render excess, per scene of a Jacquard run
+    decomposition: float  # the same, of the decomposition
+    render_excess: float  # mean over objects of several scenes: first render less the later ones'
+
+    @property
+    def total(self) -> float:
+        return self.scene + self.per_object + self.decomposition
+
+
+def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) -> CpuPerScene:
+    """CPU seconds per scene, all stages. The per-object parts are wall seconds of a worker on one
+    CPU (so CPU seconds); a run of one or two scenes per object would otherwise charge each scene
+    its object's whole preparation, where Jacquard's objects have 4.69 scenes each."""
+    ran = [s for s in summary.ran if s.seconds]
+    once = {id(s): sum(s.seconds.get(k, 0.0) for k in PER_OBJECT_STAGES) for s in ran}
+    by_object: dict[str, list] = {}
+    for s in sorted(ran, key=lambda s: s.k):
+        by_object.setdefault(s.object, []).append(s)
+    excess = []
+    for scenes in by_object.values():
+        rendered = [s.seconds["render_rgb"] for s in scenes if "render_rgb" in s.seconds]
+        if len(rendered) >= 2 and "render_rgb" in scenes[0].seconds:
+            e = max(rendered[0] - float(np.mean(rendered[1:])), 0.0)
+            once[id(scenes[0])] += e
+            excess.append(e)
+    share = JACQUARD_OBJECTS / JACQUARD_SCENES
+    return CpuPerScene(
+        scene=float(np.mean([s.cpu_seconds - once[id(s)] for s in ran])),
+        per_object=float(sum(once.values())) / max(len(by_object), 1) * share,
+        decomposition=float(np.mean(list(decomposition.values()))) * share,
+        render_excess=float(np.mean(excess)) if excess else 0.0,
+    )
 
 
 def print_cpu_per_scene(decomposition: dict[str, float], summaries: dict[Run, GenerateSummary]) -> None:
@@ -324,9 +388,13 @@ def print_cpu_per_scene(decomposition: dict[str, float], summaries: dict[Run, Ge
         if run.cpus != 1:
             continue
         cpu = all_stages_cpu(decomposition, summary)
-        share = np.mean(values) * JACQUARD_OBJECTS / JACQUARD_SCENES
-        print(f"CPU s per scene, all stages, {run.label}: {cpu:.2f} (worker {cpu - share:.2f} + "
-              f"decomposition share {share:.2f}); target ≤ 10: {'ok' if cpu <= 10 else 'MISSED'}")
+        verdict = "ok" if cpu.total <= 10 else "MISSED"
+        if cpu.render_excess:
+            print(f"render, an object's first scene less its later ones, {run.label}: "
+                  f"{cpu.render_excess:.2f} s (mean over objects; shared among its scenes below)")
+        print(f"CPU s per scene, all stages, {run.label}: {cpu.total:.2f} (worker per scene "
+              f"{cpu.scene:.2f} + object preparation, store and first-render share {cpu.per_object:.2f} + "
+              f"decomposition share {cpu.decomposition:.2f}); target ≤ 10: {verdict}")
 
 
 if __name__ == "__main__":

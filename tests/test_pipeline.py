@@ -191,3 +191,19 @@ def test_workers_share_the_cores_without_changing_the_configuration() -> None:
     assert config.render.blender.threads == 0  # the original is untouched
     named = with_render_threads(threaded, 1)  # a count the user set is kept
     assert named.render.blender.threads == 3
+
+
+def test_an_object_is_prepared_once_per_worker_and_its_stage_says_so(tmp_path):
+    """The first scene of an object in a worker pays its preparation (``prepare``) and store entry
+    (``store``); later scenes of it reuse both, so a benchmark can share them among an object's
+    scenes instead of charging every scene."""
+    from jacquard.pipeline.jobs import SceneJob
+    from jacquard.pipeline.worker import Worker
+
+    ref = resolve_objects("builtin:1")[0]
+    worker = Worker(tmp_path / "data", same_as_cli(), cores=1)
+    first, second = (worker.run(SceneJob(ref, k)) for k in (0, 1))
+    assert first.status == second.status == "ok", (first.error, second.error)
+    assert first.seconds["prepare"] > 0 and "prepare" not in second.seconds
+    assert first.seconds["store"] > second.seconds["store"]  # the second finds its entry written
+    assert first.cpu_seconds > first.seconds["prepare"]

@@ -135,7 +135,9 @@ def label_and_write(scene: Scene, folder: str, k: int, out: Path, config: Genera
         return outcome
 
     # The objects go into the dataset's store before any scene names them (each once).
+    t0 = time.perf_counter()
     stored_by_id = {id(obj): put_object(out, obj) for obj in scene.objects}
+    timing["store"] = time.perf_counter() - t0
     stored = [stored_by_id[id(obj)] for obj in scene.objects]
     clutter = config.clutter.enabled
     scene.record = record_of(folder, k, scene.objects, scene.poses, scene.camera, config, seeds, stored,

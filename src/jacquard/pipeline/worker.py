@@ -69,15 +69,18 @@ class Worker:
         self._objects: OrderedDict[str, PreparedObject | Exception] = OrderedDict()
         # A cluttered scene's objects all stay, and those of the next scene likely too.
         self._cache_size = max(OBJECT_CACHE_SIZE, 2 * config.clutter.objects_per_scene[1])
+        self._prepare_seconds = 0.0  # objects prepared during the current job (not from the cache)
 
     def prepare(self, ref: ObjectRef) -> PreparedObject:
         """An object of a job, cached; a failure is cached too, so every scene reports it at once."""
         key = ref.source
         if key not in self._objects:
+            t0 = time.perf_counter()
             try:
                 self._objects[key] = prepare_scene_object(ref, self.config)
             except Exception as e:  # recorded per scene by run()
                 self._objects[key] = e
+            self._prepare_seconds += time.perf_counter() - t0
             while len(self._objects) > self._cache_size:
                 self._objects.popitem(last=False)
         self._objects.move_to_end(key)
@@ -90,6 +93,7 @@ class Worker:
         """One scene, never raising: failures come back as outcomes, ``failed`` for bad input and
         ``bug`` (with the traceback) for any other exception (see :mod:`jacquard.pipeline.failures`)."""
         cpu = time.process_time()
+        self._prepare_seconds = 0.0
         try:
             if job.clutter:
                 objects = tuple(self.prepare(ref) for ref in job.refs)
@@ -106,6 +110,8 @@ class Worker:
             if outcome.status == BUG:
                 outcome.traceback = format_traceback(e)
         outcome.cpu_seconds = time.process_time() - cpu
+        if self._prepare_seconds:  # paid once per object and worker, not per scene
+            outcome.seconds["prepare"] = self._prepare_seconds
         return outcome
 
 
