@@ -329,6 +329,11 @@ def main() -> None:
               f"on 16 cores)")
 
 
+def decomposition_share(decomposition: dict[str, float]) -> float:
+    """The objects' mean decomposition CPU seconds shared among Jacquard's scenes per object."""
+    return float(np.mean(list(decomposition.values()))) * JACQUARD_OBJECTS / JACQUARD_SCENES
+
+
 # Stages a worker pays once per object (its first scene of the object), not once per scene.
 PER_OBJECT_STAGES = ("prepare", "store")
 
@@ -355,7 +360,7 @@ def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) ->
     """CPU seconds per scene, all stages. The per-object parts are wall seconds of a worker on one
     CPU (so CPU seconds); a run of one or two scenes per object would otherwise charge each scene
     its object's whole preparation, where Jacquard's objects have 4.69 scenes each."""
-    ran = [s for s in summary.ran if s.seconds]
+    ran = summary.ran  # a scene that failed before any stage still cost its CPU
     once = {id(s): sum(s.seconds.get(k, 0.0) for k in PER_OBJECT_STAGES) for s in ran}
     by_object: dict[str, list] = {}
     for s in sorted(ran, key=lambda s: s.k):
@@ -367,11 +372,10 @@ def all_stages_cpu(decomposition: dict[str, float], summary: GenerateSummary) ->
             e = max(rendered[0] - float(np.mean(rendered[1:])), 0.0)
             once[id(scenes[0])] += e
             excess.append(e)
-    share = JACQUARD_OBJECTS / JACQUARD_SCENES
     return CpuPerScene(
         scene=float(np.mean([s.cpu_seconds - once[id(s)] for s in ran])),
-        per_object=float(sum(once.values())) / max(len(by_object), 1) * share,
-        decomposition=float(np.mean(list(decomposition.values()))) * share,
+        per_object=float(sum(once.values())) / max(len(by_object), 1) * JACQUARD_OBJECTS / JACQUARD_SCENES,
+        decomposition=decomposition_share(decomposition),
         render_excess=float(np.mean(excess)) if excess else 0.0,
     )
 
@@ -383,7 +387,7 @@ def print_cpu_per_scene(decomposition: dict[str, float], summaries: dict[Run, Ge
     print(f"\ndecomposition, empty cache, {len(values)} objects: CPU s per object median "
           f"{np.median(values):.2f}, mean {np.mean(values):.2f}, worst {decomposition[worst]:.1f} ({worst}); "
           f"shared among {JACQUARD_SCENES / JACQUARD_OBJECTS:.2f} scenes per object: "
-          f"{np.mean(values) * JACQUARD_OBJECTS / JACQUARD_SCENES:.2f} s per scene")
+          f"{decomposition_share(decomposition):.2f} s per scene")
     for run, summary in summaries.items():
         if run.cpus != 1:
             continue
