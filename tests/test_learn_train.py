@@ -193,3 +193,37 @@ def test_a_run_ends_calibrated_and_writes_scaled_openings(tiny_dataset, tmp_path
     monkeypatch.setattr(training, "calibrate_opening", lambda *a: 1.3)
     train(config(tiny_dataset, iterations=3), run, resume=True, device="cpu", changes={"iterations": 3})
     assert load_run(run).model.options["opening_scale"] == 1.3 and load_run(run).iteration == 3
+
+
+def test_threads_option_sets_torchs_thread_count_and_a_bad_count_is_refused(tiny_dataset, tmp_path):
+    """``--threads 1`` is what lets two runs share a machine without slowing each other several times
+    over: the command runs torch on that many threads (in-process, so the count can be read back)."""
+    from typer.testing import CliRunner
+
+    from jacquard.cli import app
+    from jacquard.learn.device import use_threads
+
+    before = torch.get_num_threads()
+    runner = CliRunner()
+    try:
+        torch.set_num_threads(2)
+        r = runner.invoke(app, ["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "r"), "--folds", "2",
+                                "--input-size", "64", "--batch", "2", "--iterations", "2", "--no-augment",
+                                "--device", "cpu", "--threads", "1"])
+        assert r.exit_code == 0, r.output
+        assert torch.get_num_threads() == 1
+        torch.set_num_threads(2)
+        r = runner.invoke(app, ["evaluate", "--data", str(tiny_dataset), "--checkpoint", str(tmp_path / "r"),
+                                "--metric", "rect", "--json", "--device", "cpu", "--threads", "1"])
+        assert r.exit_code == 0, r.output
+        assert torch.get_num_threads() == 1
+        torch.set_num_threads(2)
+        use_threads(0)  # 0 leaves torch's own setting alone
+        assert torch.get_num_threads() == 2
+        r = runner.invoke(app, ["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "r2"),
+                                "--threads", "-1"])
+        assert r.exit_code == 2 and not (tmp_path / "r2").exists()
+        with pytest.raises(JacquardError, match="--threads -1"):
+            use_threads(-1)
+    finally:
+        torch.set_num_threads(before)

@@ -288,6 +288,9 @@ def _check_choice(value: str, choices: tuple[str, ...], hint: str) -> None:
 
 
 DEVICE_OPTION = typer.Option("auto", "--device", help=f"Torch device: {', '.join(DEVICE_CHOICES)} or cuda:N.")
+THREADS_OPTION = typer.Option(0, "--threads", min=0, help="CPU threads torch uses (0: its default, one per "
+                              "core); 1 to run several side by side. Results differ in the last bits "
+                              "between thread counts.")
 # The options train and crossval share: each a TrainConfig setting, with its own help and default.
 TRAIN_FORMAT = typer.Option(None, "--format", help=about(TrainConfig, "fmt", DATASET_FORMATS))
 TRAIN_MODEL = typer.Option(None, "--model", help=about(TrainConfig, "model", MODEL_NAMES))
@@ -320,12 +323,16 @@ def train(
     textures: Path | None = typer.Option(None, "--textures", help=about(TrainConfig, "textures")),
     pretrained: Path | None = typer.Option(None, "--pretrained", help=about(TrainConfig, "pretrained")),
     device: str = DEVICE_OPTION,
+    threads: int = THREADS_OPTION,
     out: Path = typer.Option(Path("run"), "--out", help="Run folder (must be empty unless --resume)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
 ) -> None:
     """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
+    from jacquard.learn.device import use_threads
     from jacquard.learn.train import train as run_training
     from jacquard.progress import print_training_summary, training_progress
+
+    use_threads(threads)
 
     options = {"data": str(data.resolve()), "fmt": fmt, "model": model, "input_kind": input_kind,
                "input_size": input_size, "depth": depth, "split": split, "folds": folds, "fold": fold,
@@ -358,6 +365,7 @@ def evaluate(
         None, "--resolution-of-predictions", min=1, help="Image size (px) --predictions were made at "
         "(as for jacquard sgt: 1024 for --jacquard-output files, required on a dataset of another size)."),
     device: str = DEVICE_OPTION,
+    threads: int = THREADS_OPTION,
 ) -> None:
     """Top-1 rectangle and SGT accuracy of a run or of a predictions file, beside the mask baseline.
 
@@ -368,8 +376,10 @@ def evaluate(
     if (checkpoint is None) == (predictions is None):
         raise typer.BadParameter("give exactly one of --checkpoint RUN_DIR or --predictions FILE")
     if checkpoint is not None:
+        from jacquard.learn.device import use_threads
         from jacquard.learn.train import evaluate_run, load_run
 
+        use_threads(threads)
         run = load_run(checkpoint)
         evaluation, heldout = evaluate_run(run, data, fmt, metric, device, show_dir=show)
         what = f"{checkpoint} on {'the held-out part of ' if heldout else ''}{data}"
@@ -397,14 +407,17 @@ def predict(
     out: Path = typer.Option(..., "--out", help="Predictions file (--jacquard-output, 1024 px)."),
     all_images: bool = typer.Option(False, "--all-images", help="Also the run's training images."),
     device: str = DEVICE_OPTION,
+    threads: int = THREADS_OPTION,
 ) -> None:
     """Top-1 grasp per image in the GG-CNN --jacquard-output format (which jacquard sgt reads).
 
     Like the peers' files it is at 1024-px scale: give jacquard sgt --resolution-of-predictions 1024
     on a dataset of another size. On the run's own data, only its held-out images unless --all-images.
     """
+    from jacquard.learn.device import use_threads
     from jacquard.learn.train import load_run, predict_file
 
+    use_threads(threads)
     n, heldout = predict_file(load_run(checkpoint), data, out, all_images, device)
     console.print(f"wrote {n} predictions ({'held-out images' if heldout else 'every image'}) to {out}",
                   highlight=False)
@@ -428,6 +441,7 @@ def crossval(
     augment: bool | None = TRAIN_AUGMENT,
     metric: str = typer.Option("both", "--metric", help=f"{', '.join(METRICS)}."),
     device: str = DEVICE_OPTION,
+    threads: int = THREADS_OPTION,
     out: Path = typer.Option(Path("crossval"), "--out", help="Folder of the fold runs and crossval.json."),
     resume: bool = typer.Option(False, "--resume", help="Continue: finished folds are not retrained."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
@@ -435,7 +449,10 @@ def crossval(
     """k-fold cross-validation: train and evaluate every fold; mean ± std of each accuracy."""
     _check_choice(metric, METRICS, "--metric")
     from jacquard.learn.crossval import crossval as run_crossval
+    from jacquard.learn.device import use_threads
     from jacquard.progress import print_crossval, training_progress
+
+    use_threads(threads)
 
     options = {"fmt": fmt, "model": model, "input_kind": input_kind, "input_size": input_size,
                "depth": depth, "split": split, "folds": folds, "iterations": iterations, "batch": batch,

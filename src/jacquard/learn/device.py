@@ -8,6 +8,21 @@ from jacquard.config.learn import DEVICE_CHOICES
 from jacquard.errors import JacquardError
 
 
+def use_threads(threads: int = 0) -> None:
+    """Run torch's CPU work on ``threads`` threads (0: torch's default, one per core).
+
+    Two runs side by side on one machine each take every core by default and slow each other down
+    several times over (docs/learning.md: 75–82 minutes against 13–25 for two 1,500-iteration runs
+    on two cores); one thread each is the fast way to run seeds or folds in parallel. Results
+    depend on the thread count in their last bits (a sum split among threads adds in another
+    order), so a run resumed on another count is no longer bit-identical to the straight one.
+    """
+    if threads < 0:
+        raise JacquardError(f"--threads {threads}: expected 0 (torch's default) or a positive count")
+    if threads:
+        torch.set_num_threads(threads)
+
+
 def pick_device(name: str = "auto") -> torch.device:
     """``auto``: the GPU when torch sees one, else the CPU; ``cpu``; ``cuda`` or ``cuda:N``.
 
