@@ -21,7 +21,10 @@ from jacquard.learn.evaluate import (
     disagreement,
     evaluate_predictions,
     paired,
+    paired_difference,
     pooled_proportion,
+    rect_sgt_gap,
+    wilson_interval,
 )
 from jacquard.sgt.predictions import PEER_RESOLUTION, Prediction, write_jacquard_output
 
@@ -250,6 +253,14 @@ def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
                 for line in console.export_text().splitlines() if line.count("│") > 3}
 
     rows = table(figures)
+    # The gap on the same four images: two rect-correct SGT failures, ``converse`` the other way.
+    gap = figures["rect_sgt_gap"]
+    assert (gap["images"], gap["rect_only"], gap["sgt_only"]) == (4, 2, converse)
+    assert gap["gap_points"] == pytest.approx(100 * (figures["rect_accuracy"] - figures["sgt_accuracy"]))
+    low, high = gap["ci95_points"]
+    assert low < gap["gap_points"] < high
+    printed = f"{gap['gap_points']:.1f} ({low:.1f} to {high:.1f})"
+    assert rows["rect − SGT, points (95% interval)"][0] == printed
     share = f"{base['share']:.2%}" if base["of"] else "n/a"
     assert rows["rect-correct, SGT fails"] == ["2 / 2 (100.00%)", f"{base['count']} / {base['of']} ({share})"]
     assert rows[rejected[0]][0] == f"{rejected.count(rejected[0])} ({rejected.count(rejected[0]) / 2:.2%})"
@@ -257,6 +268,7 @@ def test_rect_correct_predictions_that_fail_sgt_by_reason(generated):
     # Without SGT the figures are null and no row is printed.
     rect_only = evaluate_predictions(data, [Prediction(names[0], made[0], 0)], "rect").to_dict()
     assert all(rect_only[k] is None for k in DISAGREEMENT_KEYS)
+    assert rect_only["rect_sgt_gap"] is None and rect_only["baseline_rect_sgt_gap"] is None
     assert not any("SGT fails" in k or "rect-wrong" in k for k in table(rect_only))
 
 
@@ -272,6 +284,14 @@ def test_crossval_pools_the_disagreements_over_folds():
                                               "reasons": {"dropped": 2, "slipped": 2}}
     assert s["sgt_successes_rect_wrong"] == {"count": 4, "of": 6, "share": 4 / 6}
     assert s["baseline_rect_correct_sgt_failures"] is None
+    # The gap's counts add over folds and its interval is that of the pooled table.
+    gaps = [rect_sgt_gap([True, True, True, False], [True, False, True, False]),
+            rect_sgt_gap([True, False, True], [False, True, True]), None]
+    both = summarise([{**fold, "rect_sgt_gap": g} for g in gaps])["rect_sgt_gap"]
+    assert both == rect_sgt_gap([True, True, True, False, True, False, True],
+                                [True, False, True, False, False, True, True])
+    assert (both["rect_only"], both["sgt_only"], both["images"]) == (2, 1, 7)
+    assert summarise([fold])["rect_sgt_gap"] is None
 
 
 def test_unknown_scenes_are_left_out_and_listed(generated):
@@ -376,3 +396,33 @@ def test_the_judged_label_and_its_band_on_a_generated_dataset(generated):
     for key, label in (("within_gripper", "within"), ("beyond_gripper", "beyond")):
         assert (f"label opening {label} the gripper's" in text) == (by[key]["images"] > 0)
     assert EvalData(generated).label_openings_m(data.names()[0])[1] == pytest.approx(0.10)
+
+
+def test_the_gap_interval_covers_the_true_gap_95_times_in_100():
+    """Newcombe's paired interval on tables drawn like one evaluation (94 images, a detector 86% right
+    by the rectangle metric and 76% by SGT, mostly on the same images) holds the true gap about as
+    often as it says (95.3% of these 4,000 tables); it stays inside [−1, 1], matches the normal
+    interval on many images, and keeps a width where every image agrees (the normal one: none)."""
+    rng = np.random.default_rng(7)
+    cells = np.array([0.73, 0.13, 0.03, 0.11])  # both, rect only, SGT only, neither
+    truth = cells[1] - cells[2]
+    tables = rng.multinomial(94, cells, size=4000)
+    covered = 0
+    for both, rect_only, sgt_only, neither in tables:
+        gap, low, high = paired_difference(int(both), int(rect_only), int(sgt_only), int(neither))
+        assert -1.0 <= low <= gap <= high <= 1.0
+        assert gap == pytest.approx((rect_only - sgt_only) / 94)
+        covered += low <= truth <= high
+    assert 0.935 <= covered / len(tables) <= 0.965
+    # Many images: Newcombe's interval and the normal one agree.
+    gap, low, high = paired_difference(7300, 1300, 300, 1100)
+    half = 1.96 * math.sqrt((1300 + 300) / 10000 - gap**2) / math.sqrt(10000)
+    assert (low, high) == pytest.approx((gap - half, gap + half), abs=2e-4)
+    # No items, and every item agreeing.
+    assert paired_difference(0, 0, 0, 0) == (0.0, -1.0, 1.0)
+    gap, low, high = paired_difference(90, 0, 0, 4)
+    assert gap == 0.0 and -0.06 < low < 0.0 < high < 0.06
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    g = rect_sgt_gap([True] * 5 + [False], [True, False, True, True, True, False])
+    assert (g["rect_only"], g["sgt_only"], g["images"]) == (1, 0, 6)
+    assert g["gap_points"] == pytest.approx(100 / 6) and g["p_value"] == 1.0

@@ -207,9 +207,9 @@ def test_threads_option_sets_torchs_thread_count_and_a_bad_count_is_refused(tiny
     runner = CliRunner()
     try:
         torch.set_num_threads(2)
-        r = runner.invoke(app, ["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "r"), "--folds", "2",
-                                "--input-size", "64", "--batch", "2", "--iterations", "2", "--no-augment",
-                                "--device", "cpu", "--threads", "1"])
+        r = runner.invoke(app, ["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "r"),
+                                "--folds", "2", "--input-size", "64", "--batch", "2", "--iterations", "2",
+                                "--no-augment", "--device", "cpu", "--threads", "1"])
         assert r.exit_code == 0, r.output
         assert torch.get_num_threads() == 1
         torch.set_num_threads(2)

@@ -168,6 +168,10 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
         t.add_row("SGT (simulated grasp trials)", percent(figures["sgt_accuracy"]),
                   percent(figures["baseline_sgt_accuracy"]), str(figures["sgt_trials"]),
                   _paired(figures.get("sgt_paired")))
+    ours, base = figures.get("rect_sgt_gap"), figures.get("baseline_rect_sgt_gap")
+    if ours is not None or base is not None:
+        t.add_row("rect − SGT, points (95% interval)", _gap(ours), _gap(base),
+                  str((ours or base)["images"]), "")
     for label, ours, base in _disagreement_rows(figures):
         t.add_row(label, ours, base, "", "")
     for label, cells, images in _opening_rows(figures.get("by_label_opening")):
@@ -185,6 +189,14 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
 def _paired(p: dict | None) -> str:
     """``only predictions / only baseline (sign test p)``, e.g. ``12 / 3 (p 0.035)``."""
     return "n/a" if p is None else f"{p['only_predictions']} / {p['only_baseline']} (p {p['p_value']:.2g})"
+
+
+def _gap(g: dict | None) -> str:
+    """``gap (low to high)`` in accuracy points, e.g. ``12.8 (5.1 to 20.0)``."""
+    if g is None:
+        return "n/a"
+    low, high = g["ci95_points"]
+    return f"{g['gap_points']:.1f} ({low:.1f} to {high:.1f})"
 
 
 DISAGREEMENT_LABELS = {"rect_correct_sgt_failures": "rect-correct, SGT fails",
@@ -248,6 +260,10 @@ def print_crossval(console: Console, title: str, result) -> None:
         if result.summary.get(key):
             console.print(f"{metric}, all folds' images: only predictions / only baseline right "
                           f"{_paired(result.summary[key])}", highlight=False)
+    ours, base = result.summary.get("rect_sgt_gap"), result.summary.get("baseline_rect_sgt_gap")
+    if ours is not None or base is not None:
+        console.print(f"rect − SGT, all folds' images, points (95% interval): predictions {_gap(ours)}, "
+                      f"mask baseline {_gap(base)}", highlight=False)
     for label, ours, base in _disagreement_rows(result.summary):
         what = f"{label}:" if label.startswith(" ") else f"{label}, all folds' images:"
         console.print(f"{what} predictions {ours}, mask baseline {base}", highlight=False)

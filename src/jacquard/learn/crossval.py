@@ -16,7 +16,7 @@ from pathlib import Path
 
 from jacquard.errors import JacquardError
 from jacquard.io import write_text_atomic
-from jacquard.learn.evaluate import DISAGREEMENT_KEYS, pooled, pooled_proportion
+from jacquard.learn.evaluate import DISAGREEMENT_KEYS, pooled, pooled_gap, pooled_proportion
 from jacquard.learn.train import CONFIG_FILE, TrainConfig, load_run, read_config, train
 
 ACCURACIES = ("rect_accuracy", "baseline_rect_accuracy", "sgt_accuracy", "baseline_sgt_accuracy")
@@ -34,8 +34,8 @@ class CrossvalResult:
 
 def summarise(per_fold: list[dict]) -> dict:
     """Mean and sample standard deviation (0 for one fold) of each accuracy over the folds having it,
-    and the paired comparisons with the baseline and the two metrics' disagreements pooled over the
-    folds (their images are disjoint)."""
+    and the paired comparisons with the baseline, the two metrics' disagreements and their gap pooled
+    over the folds (their images are disjoint)."""
     out: dict = {}
     for key in ACCURACIES:
         values = [f[key] for f in per_fold if f.get(key) is not None]
@@ -46,6 +46,8 @@ def summarise(per_fold: list[dict]) -> dict:
         out[key] = pooled([f.get(key) for f in per_fold])
     for key in DISAGREEMENT_KEYS:
         out[key] = pooled_proportion([f.get(key) for f in per_fold])
+    for key in ("rect_sgt_gap", "baseline_rect_sgt_gap"):
+        out[key] = pooled_gap([f.get(key) for f in per_fold])
     return out
 
 

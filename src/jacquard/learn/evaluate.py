@@ -241,6 +241,72 @@ def pooled_proportion(per_part: Sequence[dict | None]) -> dict | None:
                       reasons if any("reasons" in p for p in parts) else None)
 
 
+Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval for ``k`` successes of ``n`` (Newcombe's building block)."""
+    if n == 0:
+        return 0.0, 1.0
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def paired_difference(both: int, only_first: int, only_second: int, neither: int,
+                      z: float = Z95) -> tuple[float, float, float]:
+    """The difference of two success rates measured on the same items, with its 95% interval:
+    Newcombe's hybrid score interval for paired proportions (Stat. Med. 17, 1998, method 10).
+
+    Why not ± 1.96 standard errors: with few items (tens of scenes) and rates near 1 that interval
+    can leave [−1, 1], and where every item agrees it has no width at all; Newcombe's combines each
+    rate's Wilson interval, corrected for how the two go together item by item, and agrees with it
+    on many items.
+    """
+    n = both + only_first + only_second + neither
+    if n == 0:
+        return 0.0, -1.0, 1.0
+    p1, p2 = (both + only_first) / n, (both + only_second) / n
+    l1, u1 = wilson_interval(both + only_first, n, z)
+    l2, u2 = wilson_interval(both + only_second, n, z)
+    margins = ((both + only_first) * (only_second + neither) * (both + only_second)
+               * (only_first + neither))
+    phi = (both * neither - only_first * only_second) / math.sqrt(margins) if margins else 0.0
+    lower = math.sqrt(max(0.0, (p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2))
+    upper = math.sqrt(max(0.0, (u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2))
+    difference = p1 - p2
+    return difference, max(-1.0, difference - lower), min(1.0, difference + upper)
+
+
+def rect_sgt_gap(rect: Sequence[bool], sgt: Sequence[bool]) -> dict:
+    """How far apart the rectangle metric and SGT put the same predictions (image by image): the
+    gap in accuracy points with its 95% interval, and the sign test's p that they are equally
+    accurate. One evaluation set of ~100 images leaves the gap a few points wide either way, which
+    is the difference between a detector "within 10 points" and one that is not."""
+    counts = paired(rect, sgt)
+    return gap_figures(counts["both"], counts["only_predictions"], counts["only_baseline"], counts["neither"])
+
+
+GAP_COUNTS = ("both", "rect_only", "sgt_only", "neither")
+
+
+def gap_figures(both: int, rect_only: int, sgt_only: int, neither: int) -> dict:
+    """:func:`rect_sgt_gap`'s figures from its four counts."""
+    gap, low, high = paired_difference(both, rect_only, sgt_only, neither)
+    return {"images": both + rect_only + sgt_only + neither, "both": both, "rect_only": rect_only,
+            "sgt_only": sgt_only, "neither": neither, "gap_points": 100 * gap,
+            "ci95_points": [100 * low, 100 * high], "p_value": sign_test(rect_only, sgt_only)}
+
+
+def pooled_gap(per_part: Sequence[dict | None]) -> dict | None:
+    """:func:`rect_sgt_gap` figures of several disjoint image sets (e.g. folds) as one."""
+    parts = [p for p in per_part if p is not None]
+    if not parts:
+        return None
+    return gap_figures(*(sum(p[k] for p in parts) for k in GAP_COUNTS))
+
+
 def sign_test(a: int, b: int) -> float:
     """Exact two-sided sign test p-value of ``a`` against ``b`` discordant pairs (1.0 for none)."""
     n, k = a + b, min(a, b)
@@ -319,6 +385,20 @@ class Evaluation:
                                       if r.baseline_correct is not None})
         return {**ours, **{f"baseline_{k}": v for k, v in base.items()}}
 
+    def gaps(self) -> dict[str, dict | None]:
+        """:func:`rect_sgt_gap` of the predictions and of the baseline, each on the images SGT
+        judged it on; None where not both metrics ran."""
+        def of(report, rect: dict[str, bool]) -> dict | None:
+            if self.metric != "both" or report is None:
+                return None
+            judged = [(rect[p.scene], o.success) for p, o in report.rows() if o.judged and p.scene in rect]
+            return rect_sgt_gap(*zip(*judged, strict=True)) if judged else None
+
+        return {"rect_sgt_gap": of(self.sgt, {r.name: r.correct for r in self.results}),
+                "baseline_rect_sgt_gap": of(self.baseline_sgt, {r.name: bool(r.baseline_correct)
+                                                                for r in self.results
+                                                                if r.baseline_correct is not None})}
+
     def by_label_opening(self) -> dict[str, dict] | None:
         """Rectangle and SGT accuracy of the predictions split by whether the label each is judged
         against (:func:`judged_label`) opens wider than the gripper can (real Jacquard writes 1.5 ×
@@ -357,6 +437,7 @@ class Evaluation:
             "rect_paired": self.rect_paired,
             "sgt_paired": self.sgt_paired,
             **self.disagreements(),
+            **self.gaps(),
             "by_label_opening": self.by_label_opening(),
         }
         return out
