@@ -227,3 +227,25 @@ def test_threads_option_sets_torchs_thread_count_and_a_bad_count_is_refused(tiny
             use_threads(-1)
     finally:
         torch.set_num_threads(before)
+
+
+def test_a_resumed_run_keeps_the_optimiser_plan_it_recorded(tiny_dataset, tmp_path):
+    """A run started under another plan than today's :data:`OPTIMIZERS` (an older release's learning
+    rates) goes on with its own when resumed, so that extending it does not switch schedules."""
+    run = tmp_path / "run"
+    train(config(tiny_dataset, iterations=2), run, device="cpu")
+    recorded = json.loads((run / "config.json").read_text())
+    assert recorded["optimizer"] == {**training.asdict(training.OPTIMIZERS["grconv"])}
+    older = {"kind": "adam", "lr": 0.002, "momentum": 0.0, "weight_decay": 0.0, "late_lr": None,
+             "late_from": 1.0}
+    (run / "config.json").write_text(json.dumps({**recorded, "optimizer": older}))
+    train(config(tiny_dataset, iterations=2), run, resume=True, device="cpu", changes={"iterations": 4})
+    lrs = {r["iteration"]: r["lr"] for r in training.read_metrics(run / "metrics.jsonl") if "lr" in r}
+    assert lrs[3] == lrs[4] == 0.002
+    assert json.loads((run / "config.json").read_text())["optimizer"] == older
+    # A fresh run of four follows today's plan.
+    train(config(tiny_dataset, iterations=4), tmp_path / "fresh", device="cpu")
+    plan = training.OPTIMIZERS["grconv"]
+    fresh = {r["iteration"]: r["lr"] for r in training.read_metrics(tmp_path / "fresh" / "metrics.jsonl")
+             if "lr" in r}
+    assert [fresh[i] for i in (1, 2, 3, 4)] == [plan.lr_at(t, 4) for t in range(4)]

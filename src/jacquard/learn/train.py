@@ -234,8 +234,16 @@ def save_checkpoint(folder: Path, model: GraspModel, optimizer: torch.optim.Opti
         torch.save(state, tmp)
 
 
-def make_optimizer(model: GraspModel) -> tuple[torch.optim.Optimizer, OptimizerPlan]:
-    plan = OPTIMIZERS[model.name]
+def recorded_plan(folder: Path) -> OptimizerPlan | None:
+    """The optimiser plan a run recorded in its ``config.json`` (None in runs that lack it): a resumed
+    run keeps the plan it started with, whatever :data:`OPTIMIZERS` says today."""
+    raw = json.loads(read_text(folder / CONFIG_FILE)).get("optimizer")
+    return OptimizerPlan(**raw) if isinstance(raw, dict) else None
+
+
+def make_optimizer(model: GraspModel, plan: OptimizerPlan | None = None
+                   ) -> tuple[torch.optim.Optimizer, OptimizerPlan]:
+    plan = plan or OPTIMIZERS[model.name]
     if plan.kind == "sgd":
         opt = torch.optim.SGD(model.parameters(), lr=plan.lr, momentum=plan.momentum,
                               weight_decay=plan.weight_decay)
@@ -383,7 +391,7 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
         run = load_run(out, dev)
         model, split, start = run.model, run.split, run.iteration
         refs = list_images(config.data, config.fmt)
-        optimizer, plan = make_optimizer(model)
+        optimizer, plan = make_optimizer(model, recorded_plan(out))
         optimizer.load_state_dict(run.checkpoint["optimizer"])
         torch.set_rng_state(run.checkpoint["torch_rng"])
         if run.checkpoint["cuda_rng"] and torch.cuda.is_available():
