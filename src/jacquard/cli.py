@@ -288,9 +288,21 @@ def _check_choice(value: str, choices: tuple[str, ...], hint: str) -> None:
 
 
 DEVICE_OPTION = typer.Option("auto", "--device", help=f"Torch device: {', '.join(DEVICE_CHOICES)} or cuda:N.")
-THREADS_OPTION = typer.Option(0, "--threads", min=0, help="CPU threads torch uses (0: its default, one per "
-                              "core); 1 to run several side by side. Results differ in the last bits "
-                              "between thread counts.")
+
+
+def _use_threads(threads: int) -> int:
+    """``--threads`` takes effect as it is parsed, for every command that has it (torch is imported
+    only when a count is given)."""
+    if threads:
+        from jacquard.learn.device import use_threads
+
+        use_threads(threads)
+    return threads
+
+
+THREADS_OPTION = typer.Option(0, "--threads", min=0, callback=_use_threads,
+                              help="CPU threads torch uses (0: its default, one per core); 1 to run "
+                              "several side by side. Results differ in the last bits between thread counts.")
 # The options train and crossval share: each a TrainConfig setting, with its own help and default.
 TRAIN_FORMAT = typer.Option(None, "--format", help=about(TrainConfig, "fmt", DATASET_FORMATS))
 TRAIN_MODEL = typer.Option(None, "--model", help=about(TrainConfig, "model", MODEL_NAMES))
@@ -328,11 +340,8 @@ def train(
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
 ) -> None:
     """Train a grasp detector; checkpoints, metrics.jsonl and curves.png go into the run folder."""
-    from jacquard.learn.device import use_threads
     from jacquard.learn.train import train as run_training
     from jacquard.progress import print_training_summary, training_progress
-
-    use_threads(threads)
 
     options = {"data": str(data.resolve()), "fmt": fmt, "model": model, "input_kind": input_kind,
                "input_size": input_size, "depth": depth, "split": split, "folds": folds, "fold": fold,
@@ -376,10 +385,8 @@ def evaluate(
     if (checkpoint is None) == (predictions is None):
         raise typer.BadParameter("give exactly one of --checkpoint RUN_DIR or --predictions FILE")
     if checkpoint is not None:
-        from jacquard.learn.device import use_threads
         from jacquard.learn.train import evaluate_run, load_run
 
-        use_threads(threads)
         run = load_run(checkpoint)
         evaluation, heldout = evaluate_run(run, data, fmt, metric, device, show_dir=show)
         what = f"{checkpoint} on {'the held-out part of ' if heldout else ''}{data}"
@@ -414,10 +421,8 @@ def predict(
     Like the peers' files it is at 1024-px scale: give jacquard sgt --resolution-of-predictions 1024
     on a dataset of another size. On the run's own data, only its held-out images unless --all-images.
     """
-    from jacquard.learn.device import use_threads
     from jacquard.learn.train import load_run, predict_file
 
-    use_threads(threads)
     n, heldout = predict_file(load_run(checkpoint), data, out, all_images, device)
     console.print(f"wrote {n} predictions ({'held-out images' if heldout else 'every image'}) to {out}",
                   highlight=False)
@@ -449,10 +454,7 @@ def crossval(
     """k-fold cross-validation: train and evaluate every fold; mean ± std of each accuracy."""
     _check_choice(metric, METRICS, "--metric")
     from jacquard.learn.crossval import crossval as run_crossval
-    from jacquard.learn.device import use_threads
     from jacquard.progress import print_crossval, training_progress
-
-    use_threads(threads)
 
     options = {"fmt": fmt, "model": model, "input_kind": input_kind, "input_size": input_size,
                "depth": depth, "split": split, "folds": folds, "iterations": iterations, "batch": batch,

@@ -55,7 +55,7 @@ def fold_finished(folder: Path) -> bool:
     if not (folder / CONFIG_FILE).is_file():
         return False
     try:
-        config, _ = read_config(folder)
+        config = read_config(folder).train
         return load_run(folder).iteration >= config.iterations
     except JacquardError:
         return False

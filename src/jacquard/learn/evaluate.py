@@ -372,32 +372,36 @@ class Evaluation:
     def baseline_sgt_accuracy(self) -> float | None:
         return self._success(self.baseline_sgt)
 
+    def _rect_beside_sgt(self) -> dict[str, tuple[SGTReport | None, dict[str, bool]]]:
+        """For the predictions (key ``""``) and the baseline (``"baseline_"``): the SGT report, None
+        unless both metrics ran, and the rectangle metric's verdict by scene, which the two figures
+        below pair with it."""
+        both = self.metric == "both"
+        return {
+            "": (self.sgt if both else None, {r.name: r.correct for r in self.results}),
+            "baseline_": (self.baseline_sgt if both else None,
+                          {r.name: bool(r.baseline_correct) for r in self.results
+                           if r.baseline_correct is not None}),
+        }
+
     def disagreements(self) -> dict[str, dict | None]:
         """:func:`disagreement` of the predictions and, under ``baseline_`` keys, of the baseline on the
         same scenes; all None unless both metrics were computed."""
-        def of(report, rect: dict[str, bool]) -> dict[str, dict | None]:
-            if self.metric != "both" or report is None:
-                return dict.fromkeys(DISAGREEMENTS)
-            return disagreement(rect, report.rows())
-
-        ours = of(self.sgt, {r.name: r.correct for r in self.results})
-        base = of(self.baseline_sgt, {r.name: bool(r.baseline_correct) for r in self.results
-                                      if r.baseline_correct is not None})
-        return {**ours, **{f"baseline_{k}": v for k, v in base.items()}}
+        out: dict[str, dict | None] = {}
+        for prefix, (report, rect) in self._rect_beside_sgt().items():
+            figures = dict.fromkeys(DISAGREEMENTS) if report is None else disagreement(rect, report.rows())
+            out.update({f"{prefix}{k}": v for k, v in figures.items()})
+        return out
 
     def gaps(self) -> dict[str, dict | None]:
         """:func:`rect_sgt_gap` of the predictions and of the baseline, each on the images SGT
         judged it on; None where not both metrics ran."""
-        def of(report, rect: dict[str, bool]) -> dict | None:
-            if self.metric != "both" or report is None:
-                return None
-            judged = [(rect[p.scene], o.success) for p, o in report.rows() if o.judged and p.scene in rect]
-            return rect_sgt_gap(*zip(*judged, strict=True)) if judged else None
-
-        return {"rect_sgt_gap": of(self.sgt, {r.name: r.correct for r in self.results}),
-                "baseline_rect_sgt_gap": of(self.baseline_sgt, {r.name: bool(r.baseline_correct)
-                                                                for r in self.results
-                                                                if r.baseline_correct is not None})}
+        out: dict[str, dict | None] = {}
+        for prefix, (report, rect) in self._rect_beside_sgt().items():
+            judged = [] if report is None else [(rect[p.scene], o.success) for p, o in report.rows()
+                                                if o.judged and p.scene in rect]
+            out[f"{prefix}rect_sgt_gap"] = rect_sgt_gap(*zip(*judged, strict=True)) if judged else None
+        return out
 
     def by_label_opening(self) -> dict[str, dict] | None:
         """Rectangle and SGT accuracy of the predictions split by whether the label each is judged

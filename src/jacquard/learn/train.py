@@ -164,7 +164,19 @@ class Run:
         return int(self.checkpoint["iteration"])
 
 
-def read_config(folder: Path) -> tuple[TrainConfig, dict]:
+@dataclass(frozen=True)
+class RecordedConfig:
+    """What a run's ``config.json`` holds: its settings, its model's config and the optimiser plan it
+    started with (None in runs written before plans were recorded)."""
+
+    train: TrainConfig
+    model: dict
+    plan: OptimizerPlan | None
+
+
+def read_config(folder: Path) -> RecordedConfig:
+    """A run's ``config.json``: a resumed run keeps the plan recorded there, whatever
+    :data:`OPTIMIZERS` says today."""
     path = folder / CONFIG_FILE
     try:
         raw = json.loads(read_text(path))
@@ -172,7 +184,9 @@ def read_config(folder: Path) -> tuple[TrainConfig, dict]:
         raise DataError(path, f"invalid JSON ({e.msg})", e.lineno) from None
     if not isinstance(raw, dict) or raw.get("version") != RUN_VERSION or "model" not in raw:
         raise DataError(path, "not a training run's config (version or model missing)")
-    return TrainConfig.from_dict(raw["train"], path), raw["model"]
+    plan = raw.get("optimizer")
+    return RecordedConfig(TrainConfig.from_dict(raw["train"], path), raw["model"],
+                          OptimizerPlan(**plan) if isinstance(plan, dict) else None)
 
 
 def load_run(folder: str | Path, device: torch.device | None = None) -> Run:
@@ -184,7 +198,8 @@ def load_run(folder: str | Path, device: torch.device | None = None) -> Run:
     folder = Path(folder)
     if not (folder / CONFIG_FILE).is_file():
         raise DataError(folder, f"not a training run: no {CONFIG_FILE}")
-    config, model_config = read_config(folder)
+    recorded = read_config(folder)
+    config, model_config = recorded.train, recorded.model
     split = Split.load(folder / SPLIT_FILE)
     path = folder / CHECKPOINT_FILE
     if not path.is_file():
@@ -232,13 +247,6 @@ def save_checkpoint(folder: Path, model: GraspModel, optimizer: torch.optim.Opti
              "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []}
     with atomic_path(folder / CHECKPOINT_FILE) as tmp:
         torch.save(state, tmp)
-
-
-def recorded_plan(folder: Path) -> OptimizerPlan | None:
-    """The optimiser plan a run recorded in its ``config.json`` (None in runs that lack it): a resumed
-    run keeps the plan it started with, whatever :data:`OPTIMIZERS` says today."""
-    raw = json.loads(read_text(folder / CONFIG_FILE)).get("optimizer")
-    return OptimizerPlan(**raw) if isinstance(raw, dict) else None
 
 
 def make_optimizer(model: GraspModel, plan: OptimizerPlan | None = None
@@ -386,12 +394,12 @@ def train(config: TrainConfig, out: str | Path, *, resume: bool = False, device:
     out = Path(out)
     dev = pick_device(device)
     if prepare_folder(out, resume):
-        saved, _ = read_config(out)
-        config = resumed_config(saved, changes or {}, out / CONFIG_FILE)
+        recorded = read_config(out)
+        config = resumed_config(recorded.train, changes or {}, out / CONFIG_FILE)
         run = load_run(out, dev)
         model, split, start = run.model, run.split, run.iteration
         refs = list_images(config.data, config.fmt)
-        optimizer, plan = make_optimizer(model, recorded_plan(out))
+        optimizer, plan = make_optimizer(model, recorded.plan)
         optimizer.load_state_dict(run.checkpoint["optimizer"])
         torch.set_rng_state(run.checkpoint["torch_rng"])
         if run.checkpoint["cuda_rng"] and torch.cuda.is_available():
