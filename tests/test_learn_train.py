@@ -249,3 +249,4 @@ def test_a_resumed_run_keeps_the_optimiser_plan_it_recorded(tiny_dataset, tmp_pa
     fresh = {r["iteration"]: r["lr"] for r in training.read_metrics(tmp_path / "fresh" / "metrics.jsonl")
              if "lr" in r}
     assert [fresh[i] for i in (1, 2, 3, 4)] == [plan.lr_at(t, 4) for t in range(4)]
+    assert fresh[4] == fresh[1] / 10  # grconv's last quarter runs at a tenth of the rate

@@ -84,7 +84,7 @@ class OptimizerPlan:
 
 OPTIMIZERS = {
     "alexnet": OptimizerPlan("sgd", 5e-4, momentum=0.9, weight_decay=1e-3, late_lr=5e-5, late_from=0.75),
-    "grconv": OptimizerPlan("adam", 1e-3),
+    "grconv": OptimizerPlan("adam", 1e-3, late_lr=1e-4, late_from=0.75),
 }
 
 
