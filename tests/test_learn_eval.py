@@ -76,6 +76,19 @@ def test_paired_counts_and_the_exact_sign_test():
         paired([True], [True, False])
 
 
+def test_paired_counts_of_numpy_flags_are_python_ints_and_the_sign_test_holds_past_63_pairs():
+    """Flags from numpy arrays (a benchmark's or a notebook's) once gave numpy counts: ``2**n`` of a
+    numpy int overflows to 0 past 63 discordant pairs, which made every p 1.0, and JSON refused them."""
+    ours = np.array([True] * 50 + [False] * 20 + [True] * 30)
+    base = np.array([False] * 50 + [True] * 20 + [True] * 30)
+    p = paired(ours, base)
+    assert all(type(p[k]) is int for k in ("both", "only_predictions", "only_baseline", "neither"))
+    assert p == paired(ours.tolist(), base.tolist())
+    assert p["p_value"] == pytest.approx(2 * sum(math.comb(70, i) for i in range(21)) / 2**70)
+    assert p["p_value"] < 1e-3
+    json.dumps(p)
+
+
 def test_mask_baseline_closes_across_the_minor_axis_at_the_centroid():
     mask = rotated_box(128, (60.0, 70.0), 60.0, 20.0, 30.0)
     g = mask_baseline(mask)

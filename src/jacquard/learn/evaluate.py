@@ -179,7 +179,7 @@ def paired(ours: Sequence[bool], baseline: Sequence[bool]) -> dict:
     """
     if len(ours) != len(baseline):
         raise ValueError(f"paired needs one flag of each per image, got {len(ours)} and {len(baseline)}")
-    pairs = list(zip(ours, baseline, strict=True))
+    pairs = [(bool(a), bool(b)) for a, b in zip(ours, baseline, strict=True)]  # numpy flags too
     only_ours = sum(a and not b for a, b in pairs)
     only_baseline = sum(b and not a for a, b in pairs)
     return {"both": sum(a and b for a, b in pairs), "only_predictions": only_ours,
@@ -309,7 +309,7 @@ def pooled_gap(per_part: Sequence[dict | None]) -> dict | None:
 
 def sign_test(a: int, b: int) -> float:
     """Exact two-sided sign test p-value of ``a`` against ``b`` discordant pairs (1.0 for none)."""
-    n, k = a + b, min(a, b)
+    n, k = int(a) + int(b), int(min(a, b))  # Python ints: 2**n of a numpy int overflows past 63
     if n == 0:
         return 1.0
     return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
