@@ -30,6 +30,10 @@ from jacquard.learn.evaluate import pooled_gap, pooled_proportion
 from jacquard.learn.train import evaluate_run, load_run
 
 OPENINGS = ("within_gripper", "beyond_gripper")
+# Of real Jacquard's grasp positions, the share whose written opening is wider than the gripper opens
+# (10 cm): 28.6% of the 48 samples' (docs/openings.md). A set with more of them, whose prediction
+# has a few millimetres to spare, is harder for SGT than for the rectangle metric.
+REAL_BEYOND_SHARE = 0.286
 
 
 def evaluate_part(run: Path, name: str, root: Path, cache: Path) -> dict:
@@ -75,6 +79,16 @@ def pool(parts: list[dict]) -> dict:
         "rect_correct_sgt_failures": pooled_proportion([p["rect_correct_sgt_failures"] for p in parts]),
         "by_label_opening": openings,
     }
+
+
+def gap_at_share(figures: dict, beyond_share: float) -> float | None:
+    """The gap, points, with the images split by the label's opening reweighted to ``beyond_share``
+    beyond the gripper's opening (each band's own rect − SGT)."""
+    bands = [figures["by_label_opening"][k] for k in OPENINGS]
+    if any(b["rect_accuracy"] is None or b["sgt_accuracy"] is None for b in bands):
+        return None
+    within, beyond = (100 * (b["rect_accuracy"] - b["sgt_accuracy"]) for b in bands)
+    return (1 - beyond_share) * within + beyond_share * beyond
 
 
 def pct(x: float | None) -> str:
@@ -144,6 +158,13 @@ def main() -> None:
         diffs = [100 * (b["rect_accuracy"] - b["sgt_accuracy"]) for b in band
                  if b["rect_accuracy"] is not None and b["sgt_accuracy"] is not None]
         print(f"  label {key.replace('_', ' the ')}'s opening: rect - SGT {mean_sd(diffs)}")
+    reweighted = [g for _, f, _ in rows if (g := gap_at_share(f, REAL_BEYOND_SHARE)) is not None]
+    if reweighted:
+        share = statistics.fmean(f["by_label_opening"]["beyond_gripper"]["images"] / f["images"]
+                                 for _, f, _ in rows)
+        print(f"  with the bands reweighted to real Jacquard's {100 * REAL_BEYOND_SHARE:.1f}% of positions "
+              f"beyond the gripper's opening (here {100 * share:.1f}% of images): gap per run "
+              + ", ".join(f"{g:.1f}" for g in reweighted) + f"; mean {mean_sd(reweighted)}")
     first = rows[0][1]
     print(f"mask baseline: rect {pct(first['baseline_rect_accuracy'])}, "
           f"SGT {pct(first['baseline_sgt_accuracy'])}, gap {gap_text(first['baseline_rect_sgt_gap'])}; "
