@@ -28,6 +28,7 @@ from pathlib import Path
 from jacquard.learn.device import use_threads
 from jacquard.learn.evaluate import pooled_gap, pooled_proportion
 from jacquard.learn.train import evaluate_run, load_run
+from jacquard.progress import gap_text
 
 OPENINGS = ("within_gripper", "beyond_gripper")
 # Of real Jacquard's grasp positions, the share whose written opening is wider than the gripper opens
@@ -93,13 +94,6 @@ def gap_at_share(figures: dict, beyond_share: float) -> float | None:
 
 def pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.2f}"
-
-
-def gap_text(gap: dict | None) -> str:
-    if gap is None:
-        return "-"
-    lo, hi = gap["ci95_points"]
-    return f"{gap['gap_points']:.1f} ({lo:.1f} to {hi:.1f})"
 
 
 def mean_sd(values: list[float]) -> str:

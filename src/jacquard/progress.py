@@ -170,7 +170,7 @@ def print_evaluation(console: Console, err_console: Console, title: str, figures
                   _paired(figures.get("sgt_paired")))
     ours, base = figures.get("rect_sgt_gap"), figures.get("baseline_rect_sgt_gap")
     if ours is not None or base is not None:
-        t.add_row("rect − SGT, points (95% interval)", _gap(ours), _gap(base),
+        t.add_row("rect − SGT, points (95% interval)", gap_text(ours), gap_text(base),
                   str((ours or base)["images"]), "")
     for label, ours, base in _disagreement_rows(figures):
         t.add_row(label, ours, base, "", "")
@@ -191,7 +191,7 @@ def _paired(p: dict | None) -> str:
     return "n/a" if p is None else f"{p['only_predictions']} / {p['only_baseline']} (p {p['p_value']:.2g})"
 
 
-def _gap(g: dict | None) -> str:
+def gap_text(g: dict | None) -> str:
     """``gap (low to high)`` in accuracy points, e.g. ``12.8 (5.1 to 20.0)``."""
     if g is None:
         return "n/a"
@@ -262,8 +262,8 @@ def print_crossval(console: Console, title: str, result) -> None:
                           f"{_paired(result.summary[key])}", highlight=False)
     ours, base = result.summary.get("rect_sgt_gap"), result.summary.get("baseline_rect_sgt_gap")
     if ours is not None or base is not None:
-        console.print(f"rect − SGT, all folds' images, points (95% interval): predictions {_gap(ours)}, "
-                      f"mask baseline {_gap(base)}", highlight=False)
+        console.print(f"rect − SGT, all folds' images, points (95% interval): predictions {gap_text(ours)}, "
+                      f"mask baseline {gap_text(base)}", highlight=False)
     for label, ours, base in _disagreement_rows(result.summary):
         what = f"{label}:" if label.startswith(" ") else f"{label}, all folds' images:"
         console.print(f"{what} predictions {ours}, mask baseline {base}", highlight=False)
