@@ -17,7 +17,10 @@ copy per set, and judged by SGT in its own scene (``jacquard.sgt.judge.judge_gra
 * ``random, mask`` / ``random, image``: random rectangles (``sample_uniform``) on the object or
   anywhere, SGT's floor; also by the object's longest side (below 12 cm, 12–25 cm, above) and
   weighted to real Jacquard's mix of sizes, since a 10 cm opening lifts a 10 cm object at almost
-  any angle.
+  any angle. On the mask the opening is the one the opening law gives a candidate there (the
+  object's width across the rectangle); ``random, mask, any opening`` (not in the default sets, no
+  ceiling) draws it uniformly from 1 cm to the gripper's maximum instead, as off the object: the
+  floor of a rectangle that knows nothing of the object's width.
 
 Pixel distances are at 1024 px and scale with the image. For each set: success and outcomes by
 reason; for rejections, where (stage: ``start``, ``approach``, ``grasp pose``) and what touches
@@ -56,6 +59,7 @@ SETS = ("unmoved", "centre 1px", "centre 2px", "centre 4px", "angle 3deg", "angl
         "opening 3%", "opening 15%", "1px/3deg/3%", "detector", "random, mask", "random, image")
 TARGETS = {"unmoved": 0.995, "1px/3deg/3%": 0.97, "centre 2px": 0.95, "detector": 0.90}
 CEILINGS = {"random, mask": 0.25, "random, image": 0.01}
+ANY_OPENING = "random, mask, any opening"
 
 # Random rectangles on the mask succeed more often on small objects (a 10 cm opening over a 10 cm
 # object lifts it at most angles, on a real gripper too), so the floor is also reported by the
@@ -157,12 +161,14 @@ def judge_set(loaded: LoadedScene, labels: list[Grasp], which: str, rng: np.rand
     width = loaded.record.camera.width
     scale = width / 1024
     if which.startswith("random"):
-        on_mask = which.endswith("mask")
+        on_mask = ", mask" in which
         mask = np.asarray(loaded.scene.mask) if on_mask else None
         camera = loaded.record.camera
         instances = loaded.scene.instances if on_mask and loaded.scene.cluttered else None
+        # No object under any centre for the opening law: the opening is drawn as off the object.
+        width_mask = np.zeros_like(mask) if which == ANY_OPENING else None
         tried = list(sample_uniform(camera, loaded.depth, SamplerConfig(), rng, len(labels), mask,
-                                    instances=instances))
+                                    width_mask=width_mask, instances=instances))
         pairs = [(None, g) for g in tried]
     else:
         pairs = [(g, moved(g, which, rng, scale)) for g in labels]
@@ -230,6 +236,9 @@ def main() -> None:
         print(f"generation: {time.perf_counter() - t0:.0f} s, exit code {r.returncode}")
     dataset = JacquardDataset(data)
     sets = [s.strip() for s in args.sets.split(";")]
+    unknown = [s for s in sets if s not in SETS + (ANY_OPENING,)]
+    if unknown:
+        ap.error(f"unknown set(s) {unknown}; known: {'; '.join(SETS + (ANY_OPENING,))}")
     tallies = {s: Tally() for s in sets}
     # Objects of the real-mesh evaluation set are also counted by their set (old: the 27 meshes
     # everything was tuned on; new: the ones added after), reported apart.
@@ -242,6 +251,8 @@ def main() -> None:
     scenes = [s for s in dataset.scenes() if s.grasps]
     if args.scenes:
         scenes = scenes[: args.scenes]
+    if not scenes:
+        sys.exit(f"{data}: no labelled scenes (a Jacquard dataset folder, or --objects to make one)")
     trial_defs: Counter = Counter()
     t0 = time.perf_counter()
     labels_total = 0
@@ -293,16 +304,18 @@ def report_bands(by_band: dict[str, dict[str, Tally]], band_objects: dict[str, s
         return
     print("\nrandom rectangles by the object's longest side (objects; trials; success):")
     shares = "/".join(f"{v:.0%}" for v in REAL_BAND_SHARES.values())
+    w = max([14, *map(len, by_band)])
     for which, bands in by_band.items():
         cells = [f"{b}: {len(band_objects.get(b, ()))} obj, {bands[b].trials}, {bands[b].rate():.2%}"
                  for b in BAND_NAMES if b in bands]
-        print(f"  {which:14s} " + "; ".join(cells)
+        print(f"  {which:{w}s} " + "; ".join(cells)
               + f"; at real Jacquard's sizes ({shares}): {size_matched_rate(bands):.2%}")
 
 
 def report(tallies: dict[str, Tally], where: bool = True) -> None:
     """One line per set: success beside its target, the outcomes; then where rejections touch."""
-    print(f"{'set':16s} {'trials':>6s} {'success':>8s} {'target':>8s}  outcomes")
+    w = max([16, *map(len, tallies)])
+    print(f"{'set':{w}s} {'trials':>6s} {'success':>8s} {'target':>8s}  outcomes")
     for which, t in tallies.items():
         target = TARGETS.get(which)
         ceiling = CEILINGS.get(which)
@@ -313,13 +326,13 @@ def report(tallies: dict[str, Tally], where: bool = True) -> None:
         elif ceiling is not None:
             verdict = f"<={ceiling:.0%} {'ok' if rate <= ceiling else 'MISSED'}"
         reasons = ", ".join(f"{k} {v}" for k, v in t.reasons.most_common() if k != "success")
-        print(f"{which:16s} {t.trials:6d} {rate:8.2%} {verdict:>14s}  {reasons}")
+        print(f"{which:{w}s} {t.trials:6d} {rate:8.2%} {verdict:>14s}  {reasons}")
     if not where:
         return
     print("\nwhere rejections touch (stage: gripper->other, penetration):")
     for which, t in tallies.items():
         if t.where and not which.startswith("random"):
-            print(f"  {which:16s} " + "; ".join(f"{k} {v}" for k, v in t.where.most_common(6)))
+            print(f"  {which:{w}s} " + "; ".join(f"{k} {v}" for k, v in t.where.most_common(6)))
 
 
 if __name__ == "__main__":

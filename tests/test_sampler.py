@@ -73,6 +73,24 @@ def test_uniform_baseline_covers_the_image():
     assert xs.min() < 10 and xs.max() > 117
 
 
+def test_uniform_on_mask_fits_the_opening_unless_the_width_mask_is_empty():
+    """SGT's random floor on the object: the opening law's width across the box by default; an empty
+    ``width_mask`` draws it as off the object, uniform from 1 cm to the gripper's 10 cm."""
+    cam, depth, mask = box_scene(256)
+    cfg = SamplerConfig()
+    fitted = sample_uniform(cam, depth, cfg, np.random.default_rng(0), n=400, mask=mask)
+    blind = sample_uniform(cam, depth, cfg, np.random.default_rng(0), n=400, mask=mask,
+                           width_mask=np.zeros_like(mask))
+    ppm = cam.intrinsics.fx / np.median(depth[mask])
+    across = [g.opening / ppm for g in fitted if angle_difference(g.theta, 0) < 10]
+    # Across the 6 cm side the law writes about 1.5 × 6 cm; the blind draw spreads over 1-10 cm.
+    assert np.median(across) == pytest.approx(0.09, rel=0.1)
+    blind_m = np.array([g.opening / ppm for g in blind])
+    assert blind_m.min() == pytest.approx(0.01, abs=0.005) and blind_m.max() == pytest.approx(0.10, abs=0.005)
+    assert np.median(blind_m) == pytest.approx(0.055, abs=0.01)
+    assert all(mask[round(g.y), round(g.x)] for g in blind)
+
+
 def test_dedup_hand_cases():
     cfg = DedupConfig(position_px=10, angle_deg=15, opening_px=20)
     g = [Grasp(100, 100, 0, 50, 20), Grasp(105, 100, 10, 60, 20),  # duplicate of 0
