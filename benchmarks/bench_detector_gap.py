@@ -82,13 +82,19 @@ def pool(parts: list[dict]) -> dict:
     }
 
 
+def band_gap(band: dict) -> float | None:
+    """One opening band's rect − SGT, points (None when the band has no image)."""
+    if band["rect_accuracy"] is None or band["sgt_accuracy"] is None:
+        return None
+    return 100 * (band["rect_accuracy"] - band["sgt_accuracy"])
+
+
 def gap_at_share(figures: dict, beyond_share: float) -> float | None:
     """The gap, points, with the images split by the label's opening reweighted to ``beyond_share``
     beyond the gripper's opening (each band's own rect − SGT)."""
-    bands = [figures["by_label_opening"][k] for k in OPENINGS]
-    if any(b["rect_accuracy"] is None or b["sgt_accuracy"] is None for b in bands):
+    within, beyond = (band_gap(figures["by_label_opening"][k]) for k in OPENINGS)
+    if within is None or beyond is None:
         return None
-    within, beyond = (100 * (b["rect_accuracy"] - b["sgt_accuracy"]) for b in bands)
     return (1 - beyond_share) * within + beyond_share * beyond
 
 
@@ -148,9 +154,7 @@ def main() -> None:
         part_gaps = [pp[part]["rect_sgt_gap"]["gap_points"] for _, _, pp in rows]
         print(f"  {part}: gap {mean_sd(part_gaps)}")
     for key in OPENINGS:
-        band = [f["by_label_opening"][key] for _, f, _ in rows]
-        diffs = [100 * (b["rect_accuracy"] - b["sgt_accuracy"]) for b in band
-                 if b["rect_accuracy"] is not None and b["sgt_accuracy"] is not None]
+        diffs = [g for _, f, _ in rows if (g := band_gap(f["by_label_opening"][key])) is not None]
         print(f"  label {key.replace('_', ' the ')}'s opening: rect - SGT {mean_sd(diffs)}")
     reweighted = [g for _, f, _ in rows if (g := gap_at_share(f, REAL_BEYOND_SHARE)) is not None]
     if reweighted:

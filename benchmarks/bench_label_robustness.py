@@ -60,6 +60,9 @@ SETS = ("unmoved", "centre 1px", "centre 2px", "centre 4px", "angle 3deg", "angl
 TARGETS = {"unmoved": 0.995, "1px/3deg/3%": 0.97, "centre 2px": 0.95, "detector": 0.90}
 CEILINGS = {"random, mask": 0.25, "random, image": 0.01}
 ANY_OPENING = "random, mask, any opening"
+# The random sets: (centres on the mask, opening blind to the object's width).
+RANDOM_SETS = {"random, mask": (True, False), "random, image": (False, False), ANY_OPENING: (True, True)}
+KNOWN_SETS = SETS + (ANY_OPENING,)
 
 # Random rectangles on the mask succeed more often on small objects (a 10 cm opening over a 10 cm
 # object lifts it at most angles, on a real gripper too), so the floor is also reported by the
@@ -160,13 +163,13 @@ def judge_set(loaded: LoadedScene, labels: list[Grasp], which: str, rng: np.rand
               tally: Tally) -> None:
     width = loaded.record.camera.width
     scale = width / 1024
-    if which.startswith("random"):
-        on_mask = ", mask" in which
+    if which in RANDOM_SETS:
+        on_mask, blind = RANDOM_SETS[which]
         mask = np.asarray(loaded.scene.mask) if on_mask else None
         camera = loaded.record.camera
         instances = loaded.scene.instances if on_mask and loaded.scene.cluttered else None
         # No object under any centre for the opening law: the opening is drawn as off the object.
-        width_mask = np.zeros_like(mask) if which == ANY_OPENING else None
+        width_mask = np.zeros_like(mask) if blind else None
         tried = list(sample_uniform(camera, loaded.depth, SamplerConfig(), rng, len(labels), mask,
                                     width_mask=width_mask, instances=instances))
         pairs = [(None, g) for g in tried]
@@ -187,7 +190,7 @@ def pictures(dataset: JacquardDataset, tallies: dict[str, Tally], out: Path, per
     """One row of crops per set: the label (blue) and the moved copy (red) on the depth image."""
     out.mkdir(parents=True, exist_ok=True)
     for which, t in tallies.items():
-        if which.startswith("random") or not t.failures:
+        if which in RANDOM_SETS or not t.failures:
             continue
         picked = t.failures[:: max(1, len(t.failures) // per_set)][:per_set]
         crops = []
@@ -236,15 +239,15 @@ def main() -> None:
         print(f"generation: {time.perf_counter() - t0:.0f} s, exit code {r.returncode}")
     dataset = JacquardDataset(data)
     sets = [s.strip() for s in args.sets.split(";")]
-    unknown = [s for s in sets if s not in SETS + (ANY_OPENING,)]
+    unknown = [s for s in sets if s not in KNOWN_SETS]
     if unknown:
-        ap.error(f"unknown set(s) {unknown}; known: {'; '.join(SETS + (ANY_OPENING,))}")
+        ap.error(f"unknown set(s) {unknown}; known: {'; '.join(KNOWN_SETS)}")
     tallies = {s: Tally() for s in sets}
     # Objects of the real-mesh evaluation set are also counted by their set (old: the 27 meshes
     # everything was tuned on; new: the ones added after), reported apart.
     mesh_sets = set_of()
     by_set: dict[str, dict[str, Tally]] = {}
-    random_sets = [w for w in sets if w.startswith("random")]
+    random_sets = [w for w in sets if w in RANDOM_SETS]
     by_band: dict[str, dict[str, Tally]] = {w: {} for w in random_sets}
     band_objects: dict[str, set[str]] = {}
     rng = np.random.default_rng(args.seed)
@@ -331,7 +334,7 @@ def report(tallies: dict[str, Tally], where: bool = True) -> None:
         return
     print("\nwhere rejections touch (stage: gripper->other, penetration):")
     for which, t in tallies.items():
-        if t.where and not which.startswith("random"):
+        if t.where and which not in RANDOM_SETS:
             print(f"  {which:{w}s} " + "; ".join(f"{k} {v}" for k, v in t.where.most_common(6)))
 
 
